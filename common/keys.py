@@ -1,0 +1,88 @@
+"""Every Zenoh key expression of the protocol, built in one place.
+
+``prefix`` (default ``wallsim``) lets several simulations share one Zenoh network.
+"""
+
+from __future__ import annotations
+
+import re
+
+DEFAULT_PREFIX = "wallsim"
+
+# Robot ids become one key chunk: no '/', no wildcards, no '$'; and not a queryable's name.
+_ID_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]{0,63}$")
+RESERVED_IDS = frozenset({"spawn", "delete", "move"})
+
+
+def valid_robot_id(robot_id: str) -> bool:
+    return bool(_ID_PATTERN.match(robot_id)) and robot_id not in RESERVED_IDS
+
+
+def map_key(prefix: str) -> str:
+    return f"{prefix}/map"
+
+
+def clock_key(prefix: str) -> str:
+    return f"{prefix}/clock"
+
+
+def status_key(prefix: str) -> str:
+    return f"{prefix}/server/status"
+
+
+def spawn_key(prefix: str) -> str:
+    return f"{prefix}/robots/spawn"
+
+
+def delete_key(prefix: str) -> str:
+    return f"{prefix}/robots/delete"
+
+
+def move_key(prefix: str) -> str:
+    return f"{prefix}/robots/move"
+
+
+def robot_key(prefix: str, robot_id: str) -> str:
+    return f"{prefix}/robots/{robot_id}"
+
+
+def cmd_vel_key(prefix: str, robot_id: str) -> str:
+    return f"{robot_key(prefix, robot_id)}/cmd_vel"
+
+
+def odom_key(prefix: str, robot_id: str) -> str:
+    return f"{robot_key(prefix, robot_id)}/odom"
+
+
+def collision_key(prefix: str, robot_id: str) -> str:
+    return f"{robot_key(prefix, robot_id)}/collision"
+
+
+def state_key(prefix: str, robot_id: str) -> str:
+    return f"{robot_key(prefix, robot_id)}/state"
+
+
+def sonar_key(prefix: str, robot_id: str, sensor: str) -> str:
+    return f"{robot_key(prefix, robot_id)}/sonar/{sensor}"
+
+
+def alive_key(prefix: str, robot_id: str) -> str:
+    return f"{prefix}/alive/robots/{robot_id}"
+
+
+# Wildcards for nodes that listen to every robot.
+def any_robot(prefix: str, leaf: str) -> str:
+    """``P/robots/*/<leaf>``, e.g. leaf ``cmd_vel`` or ``sonar/*``."""
+    return f"{prefix}/robots/*/{leaf}"
+
+
+def any_alive(prefix: str) -> str:
+    return f"{prefix}/alive/robots/*"
+
+
+def robot_id_of(key: str, prefix: str) -> str | None:
+    """The robot id in ``P/robots/<id>/...`` or ``P/alive/robots/<id>``, else None."""
+    for head in (f"{prefix}/robots/", f"{prefix}/alive/robots/"):
+        if key.startswith(head):
+            return key[len(head):].split("/", 1)[0] or None
+    return None

@@ -1,0 +1,28 @@
+"""Logging set-up and a rate limit for warnings that a flood could repeat."""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+
+
+def setup_logging(level: int = logging.INFO) -> None:
+    logging.basicConfig(level=level, stream=sys.stderr,
+                        format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
+
+
+class RateLimitedLog:
+    """Logs a kind of warning the first time, then at most once per ``period`` seconds."""
+
+    def __init__(self, logger: logging.Logger, period: float = 10.0):
+        self.logger = logger
+        self.period = period
+        self._last: dict[str, float] = {}
+
+    def warning(self, kind: str, message: str, count: int) -> None:
+        now = time.monotonic()
+        last = self._last.get(kind)
+        if last is None or now - last >= self.period:
+            self._last[kind] = now
+            self.logger.warning("%s (%d so far)", message, count)

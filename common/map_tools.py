@@ -1,0 +1,151 @@
+"""``wallsim map ...``: inspect a map (``check``) and draw a map as a map_server image (``render``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from common.errors import WallsimError
+from common.maps import WorldMap, load_map
+
+FREE_PIXEL = 254  # map_server's conventional grey levels: white free, black occupied
+WALL_PIXEL = 0
+MAX_PIXELS = 100_000_000  # refuse to write an image this big: almost surely a wrong --resolution
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="map_command", required=True, metavar="{check,render}")
+
+    check = sub.add_parser("check", help="load a map of either kind and summarise it")
+    check.add_argument("path", help="a vector map or a map_server YAML")
+    check.add_argument("--json", action="store_true", help="print one JSON object: name, bounds, segments")
+    check.set_defaults(_map_run=run_check)
+
+    render = sub.add_parser("render", help="draw a map's walls into a map_server YAML + PGM")
+    render.add_argument("source", help="the map to draw (usually a vector map)")
+    render.add_argument("out", help="the map_server YAML to write")
+    render.add_argument("--resolution", type=float, default=0.05, help="metres per pixel (default 0.05)")
+    render.add_argument("--thickness", type=float, default=0.1, help="wall thickness in metres (default 0.1)")
+    render.add_argument("--image", help="PGM file name, relative to OUT's folder (default: OUT with .pgm)")
+    render.set_defaults(_map_run=run_render)
+
+
+def run(args: argparse.Namespace) -> int:
+    return args._map_run(args)
+
+
+# --- check -------------------------------------------------------------------------------
+
+
+def run_check(args: argparse.Namespace) -> int:
+    world = load_map(args.path)
+    if args.json:
+        print(json.dumps({"name": world.name, "bounds": list(world.bounds), "segments": len(world.segments)}))
+    else:
+        print(describe(world))
+    return 0
+
+
+def describe(world: WorldMap) -> str:
+    xmin, ymin, xmax, ymax = world.bounds
+    spawn = world.spawn
+    lines = [
+        f"{world.source}: map {world.name!r}",
+        f"  bounds:   x {xmin:g} .. {xmax:g} m, y {ymin:g} .. {ymax:g} m ({xmax - xmin:g} x {ymax - ymin:g} m)",
+        f"  segments: {len(world.segments)}",
+        f"  spawn:    x {spawn.x:g} m, y {spawn.y:g} m, theta {spawn.theta:g} rad",
+    ]
+    if world.start_region is not None:
+        (x0, x1), (y0, y1) = world.start_region.x, world.start_region.y
+        lines.append(f"  start region: x {x0:g} .. {x1:g} m, y {y0:g} .. {y1:g} m")
+    return "\n".join(lines)
+
+
+# --- render ------------------------------------------------------------------------------
+
+
+def run_render(args: argparse.Namespace) -> int:
+    for option in ("resolution", "thickness"):
+        value = getattr(args, option)
+        if not (math.isfinite(value) and value > 0):
+            raise WallsimError(args.source, f"--{option}: expected a positive number, got {value:g}")
+    world = load_map(args.source)
+    out = Path(args.out)
+    image_name = args.image or out.with_suffix(".pgm").name
+    pixels, origin = rasterize(world, args.resolution, args.thickness)
+    write_pgm(out.parent / image_name, pixels)
+    _write_text(out, image_map_yaml(world, image_name, args.resolution, origin, args))
+    height, width = pixels.shape
+    print(f"wrote {out} and {out.parent / image_name} ({width} x {height} px, {args.resolution:g} m/px)")
+    return 0
+
+
+def rasterize(world: WorldMap, resolution: float, thickness: float) -> tuple[np.ndarray, tuple[float, float]]:
+    """Draw the walls as lines ``thickness`` wide: a grey image (row 0 at the top) and its origin.
+
+    The image covers the map's bounds plus half a wall, so the arena's walls are whole.
+    A line is never thinner than a pixel's diagonal, so a drawn wall has no holes.
+    """
+    half_width = max(thickness / 2, resolution * math.sqrt(0.5))
+    margin = math.ceil(half_width / resolution - 1e-9) * resolution
+    xmin, ymin, xmax, ymax = world.bounds
+    width = math.ceil((xmax - xmin + 2 * margin) / resolution - 1e-9)
+    height = math.ceil((ymax - ymin + 2 * margin) / resolution - 1e-9)
+    if width * height > MAX_PIXELS:
+        raise WallsimError(world.source, f"--resolution: {resolution:g} m gives a {width} x {height} px image")
+    origin = (xmin - margin, ymin - margin)
+    xs = origin[0] + (np.arange(width) + 0.5) * resolution  # pixel centres
+    ys = origin[1] + (height - np.arange(height) - 0.5) * resolution  # row 0 is the top
+    drawn = world.walls.buffer(half_width, quad_segs=4)
+    shapely.prepare(drawn)
+    wall = shapely.intersects_xy(drawn, xs[np.newaxis, :], ys[:, np.newaxis])
+    return np.where(wall, WALL_PIXEL, FREE_PIXEL).astype(np.uint8), origin
+
+
+def write_pgm(path: Path, pixels: np.ndarray) -> None:
+    """A binary (P5) 8-bit PGM."""
+    height, width = pixels.shape
+    _write_bytes(path, f"P5\n{width} {height}\n255\n".encode("ascii") + pixels.astype(np.uint8).tobytes())
+
+
+def image_map_yaml(world: WorldMap, image_name: str, resolution: float, origin: tuple[float, float], args) -> str:
+    spawn = world.spawn
+    lines = [
+        f"# Rendered by: wallsim map render {args.source} {args.out}"
+        f" --resolution {resolution:g} --thickness {args.thickness:g}",
+        f"image: {image_name}",
+        f"resolution: {_num(resolution)}",
+        f"origin: [{_num(origin[0])}, {_num(origin[1])}, 0.0]",
+        "negate: 0",
+        "occupied_thresh: 0.65",
+        "free_thresh: 0.196",
+        "mode: trinary",
+        "# wallsim's own keys (map_server ignores them)",
+        f"name: {json.dumps(world.name)}",
+        f"spawn: {{x: {_num(spawn.x)}, y: {_num(spawn.y)}, theta: {_num(spawn.theta)}}}",
+    ]
+    if world.start_region is not None:
+        (x0, x1), (y0, y1) = world.start_region.x, world.start_region.y
+        lines.append(f"start_region: {{x: [{_num(x0)}, {_num(x1)}], y: [{_num(y0)}, {_num(y1)}]}}")
+    return "\n".join(lines) + "\n"
+
+
+def _num(value: float) -> str:
+    """A float as YAML, without binary noise like 0.30000000000000004."""
+    return repr(round(float(value), 9) + 0.0)  # + 0.0 turns -0.0 into 0.0
+
+
+def _write_text(path: Path, text: str) -> None:
+    _write_bytes(path, text.encode("utf-8"))
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    try:
+        path.write_bytes(data)
+    except OSError as exc:
+        raise WallsimError(path, f"cannot write: {exc.strerror or exc}") from None

@@ -1,0 +1,207 @@
+"""Every message on the wire, as msgspec Structs.
+
+Payloads are MessagePack maps keyed by these field names (see docs/protocol.md). SI units,
+REP-103 axes (x forward, y left, counter-clockwise yaw positive). Optional fields may be
+added over time; none of these are renamed. Unknown fields in wire messages are ignored so
+that newer clients can talk to older servers; robot descriptions forbid them, because a
+misspelt field in a description file would otherwise be silently dropped.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+import msgspec
+from msgspec import Meta, Struct
+
+PositiveFloat = Annotated[float, Meta(gt=0)]
+NonNegativeFloat = Annotated[float, Meta(ge=0)]
+
+ULTRASOUND = 0  # sensor_msgs/Range radiation types
+INFRARED = 1
+
+
+class Pose(Struct):
+    """A planar pose: metres and radians in the map frame (or the body frame for mounts)."""
+
+    x: float
+    y: float
+    theta: float = 0.0
+
+
+class Region(Struct):
+    """An axis-aligned start region: x = [min, max], y = [min, max] in metres."""
+
+    x: tuple[float, float]
+    y: tuple[float, float]
+
+
+# --- robot descriptions (also loaded from YAML files) -----------------------------------
+
+
+class SensorDescription(Struct, forbid_unknown_fields=True):
+    """A sonar: a cone of rays cast from its mounting pose on the body."""
+
+    name: str
+    pose: Pose
+    field_of_view: PositiveFloat = 0.5236
+    min_range: NonNegativeFloat = 0.3
+    max_range: PositiveFloat = 3.0
+    rate: PositiveFloat = 10.0
+    noise_std: NonNegativeFloat = 0.0
+    rays: Annotated[int, Meta(ge=0, le=361)] = 0  # 0: one ray per degree of cone, at least 2
+    type: Literal["sonar"] = "sonar"
+
+
+class KinematicNoise(Struct, forbid_unknown_fields=True):
+    """Gaussian noise on the applied velocities, as a fraction of the commanded value."""
+
+    linear: NonNegativeFloat = 0.0
+    angular: NonNegativeFloat = 0.0
+
+
+class VelocityLimits(Struct, forbid_unknown_fields=True):
+    """Largest |linear| (m/s) and |angular| (rad/s) velocity the body accepts."""
+
+    linear: PositiveFloat = 0.5
+    angular: PositiveFloat = 1.5
+
+
+class RobotDescription(Struct, forbid_unknown_fields=True):
+    """A robot body: circular footprint, velocity limits, kinematic noise and sensors."""
+
+    name: str = "robot"
+    radius: PositiveFloat = 0.2
+    limits: VelocityLimits = msgspec.field(default_factory=VelocityLimits)
+    noise: KinematicNoise = msgspec.field(default_factory=KinematicNoise)
+    sensors: list[SensorDescription] = msgspec.field(default_factory=list)
+
+
+# --- queries ---------------------------------------------------------------------------
+
+
+class SpawnRequest(Struct):
+    id: str | None = None
+    description: RobotDescription | None = None  # None: the server's default robot
+    region: Region | None = None
+    pose: Pose | None = None
+    seed: int | None = None
+
+
+class Spawned(Struct):
+    id: str
+    pose: Pose
+
+
+class DeleteRequest(Struct):
+    id: str
+
+
+class MoveRequest(Struct):
+    id: str
+    pose: Pose
+
+
+class Error(Struct):
+    """The payload of every error reply."""
+
+    error: str
+
+
+class MapInfo(Struct):
+    name: str
+    bounds: tuple[float, float, float, float]
+    segments: list[tuple[float, float, float, float]]
+
+
+class ServerStatus(Struct):
+    map: str
+    robots: list[str]
+    sim_time: float
+    realtime_factor: float
+    rejected: dict[str, int]
+
+
+# --- streams ---------------------------------------------------------------------------
+
+
+class Twist(Struct):
+    """Velocity command: m/s along the robot's +x, rad/s counter-clockwise.
+
+    ``seq`` optionally names the sensor tick this command answers (used by lockstep runs).
+    """
+
+    linear: float
+    angular: float
+    seq: int | None = None
+
+
+class Range(Struct):
+    """sensor_msgs/Range with REP-117 values: +inf no return, -inf closer than min_range."""
+
+    stamp: float
+    seq: int
+    frame_id: str
+    radiation_type: int
+    field_of_view: float
+    min_range: float
+    max_range: float
+    range: float
+
+
+class Odometry(Struct):
+    """The true pose in the map frame and the current velocities (body frame)."""
+
+    stamp: float
+    seq: int
+    x: float
+    y: float
+    theta: float
+    linear: float
+    angular: float
+
+
+class Collision(Struct):
+    stamp: float
+    x: float
+    y: float
+    count: int
+
+
+class Clock(Struct):
+    """Simulated time, published by the server at 10 Hz or more."""
+
+    sim_time: float
+    realtime_factor: float
+
+
+class RobotState(Struct):
+    """What a robot's controller is doing (published by the robot client)."""
+
+    stamp: float
+    behaviour: str
+    tracked_sonar: str | None = None
+    zone: str | None = None
+
+
+_encoder = msgspec.msgpack.Encoder()
+
+
+def encode(message: Struct) -> bytes:
+    return _encoder.encode(message)
+
+
+_decoders: dict[type, msgspec.msgpack.Decoder] = {}
+
+
+def decode(data: bytes, kind: type[Struct]) -> Struct:
+    """Decode and validate; raises msgspec.DecodeError (ValidationError is a subclass)."""
+    decoder = _decoders.get(kind)
+    if decoder is None:
+        decoder = _decoders[kind] = msgspec.msgpack.Decoder(kind)
+    return decoder.decode(data)
+
+
+def is_finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)

@@ -1,0 +1,262 @@
+"""``wallsim robot``: one robot client running the wall follower over Zenoh.
+
+It spawns its body through ``P/robots/spawn``, declares ``P/alive/robots/<id>`` (so a dead
+client leaves no ghost), and runs the controller on the latest sonar readings: readings land
+in a tiny callback that only stores them, and the loop steps once per sensor tick on
+whatever is newest, so a slow step never works through a backlog.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass
+
+import msgspec
+import zenoh
+
+from common import keys
+from common.description import load_description
+from common.errors import WallsimError
+from common.logs import RateLimitedLog, setup_logging
+from common.messages import (Error, Range, Region, RobotDescription, RobotState, Spawned,
+                             SpawnRequest, Twist, DeleteRequest, decode, encode)
+from common.zconfig import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
+from robot.controller import WallFollower, load_params, sonars_of
+
+log = logging.getLogger("wallsim.robot")
+
+SIBLING_GRACE = 0.02  # wall s to wait for the other sonars of the same tick
+STALE_PERIODS = 3.0   # a reading older than this many periods counts as missing
+STATE_PERIOD = 1.0    # wall s between state heartbeats
+
+
+class SpawnRefused(WallsimError):
+    pass
+
+
+class LatestReadings:
+    """The newest Range of each sonar; filled by a Zenoh callback, read by the loop."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._latest: dict[str, Range] = {}
+        self.arrived = threading.Event()
+        self.rejected = 0
+        self._log = RateLimitedLog(log)
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            reading = decode(sample.payload.to_bytes(), Range)
+        except msgspec.DecodeError as exc:
+            self.rejected += 1
+            self._log.warning("bad_range", f"dropped a bad Range on {sample.key_expr}: {exc}",
+                              self.rejected)
+            return
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._lock:
+            self._latest[name] = reading
+        self.arrived.set()
+
+    def snapshot(self) -> dict[str, Range]:
+        with self._lock:
+            return dict(self._latest)
+
+
+@dataclass
+class RobotOptions:
+    prefix: str = keys.DEFAULT_PREFIX
+    robot_id: str | None = None
+    region: Region | None = None
+    seed: int | None = None
+    spawn_timeout: float = 30.0
+
+
+class RobotNode:
+    def __init__(self, session: zenoh.Session, description: RobotDescription,
+                 controller: WallFollower, options: RobotOptions):
+        self.session = session
+        self.description = description
+        self.controller = controller
+        self.options = options
+        self.prefix = options.prefix
+        self.robot_id: str | None = None
+        self.readings = LatestReadings()
+        self._periods = {s.name: 1.0 / s.rate for s in description.sensors}
+        self._entities: list = []  # keep every declared entity referenced
+
+    # ------------------------------------------------------------------ life cycle
+    def spawn(self, stop: threading.Event) -> Spawned:
+        """Ask the server for a body, retrying until it answers (or refuses)."""
+        request = SpawnRequest(self.options.robot_id, self.description, self.options.region,
+                               None, self.options.seed)
+        deadline = time.monotonic() + self.options.spawn_timeout
+        while not stop.is_set():
+            for reply in self.session.get(keys.spawn_key(self.prefix), payload=encode(request),
+                                          timeout=2.0):
+                if reply.ok is not None:
+                    spawned = decode(reply.ok.payload.to_bytes(), Spawned)
+                    self._attach(spawned.id)
+                    return spawned
+                raise SpawnRefused("spawn", _error_text(reply.err.payload.to_bytes()))
+            if time.monotonic() > deadline:
+                raise WallsimError("spawn", f"no server answered on {keys.spawn_key(self.prefix)}"
+                                   f" within {self.options.spawn_timeout:g} s")
+            stop.wait(0.5)
+        raise KeyboardInterrupt
+
+    def _attach(self, robot_id: str) -> None:
+        self.robot_id = robot_id
+        p = self.prefix
+        s = self.session
+        self._entities = [
+            s.liveliness().declare_token(keys.alive_key(p, robot_id)),
+            s.declare_subscriber(keys.sonar_key(p, robot_id, "*"), self.readings.on_sample),
+        ]
+        self._cmd = s.declare_publisher(keys.cmd_vel_key(p, robot_id), express=True)
+        self._state = s.declare_publisher(keys.state_key(p, robot_id))
+
+    def run(self, stop: threading.Event) -> None:
+        """Step the controller on each new sensor tick until ``stop`` is set."""
+        last_stamp = -math.inf
+        last_state, last_state_time = None, 0.0
+        while not stop.is_set():
+            if not self.readings.arrived.wait(0.1):
+                continue
+            self.readings.arrived.clear()
+            snapshot = self._wait_for_siblings(stop)
+            if not snapshot:
+                continue
+            stamp = max(r.stamp for r in snapshot.values())
+            if stamp <= last_stamp:
+                continue
+            last_stamp = stamp
+            values = {name: (r.range if stamp - r.stamp <= STALE_PERIODS * self._periods.get(
+                name, 0.1) else None) for name, r in snapshot.items()}
+            previous = self.controller.state.behaviour
+            command = self.controller.step(stamp, values)
+            seq = max(r.seq for r in snapshot.values() if r.stamp == stamp)
+            self._cmd.put(encode(Twist(command.linear, command.angular, seq)))
+            state = self.state_message(stamp)
+            if state.behaviour != previous:
+                log.info("%s: %s -> %s (tracking %s, zone %s)", self.robot_id, previous,
+                         state.behaviour, state.tracked_sonar, state.zone)
+            now = time.monotonic()
+            changed = last_state is None or (state.behaviour, state.tracked_sonar, state.zone) \
+                != (last_state.behaviour, last_state.tracked_sonar, last_state.zone)
+            if changed or now - last_state_time >= STATE_PERIOD:
+                self._state.put(encode(state))
+                last_state, last_state_time = state, now
+
+    def _wait_for_siblings(self, stop: threading.Event) -> dict[str, Range]:
+        """The readings of the newest tick: wait briefly for every sonar to report it."""
+        deadline = time.monotonic() + SIBLING_GRACE
+        while True:
+            snapshot = self.readings.snapshot()
+            if not snapshot:
+                return snapshot
+            newest = max(r.stamp for r in snapshot.values())
+            complete = len(snapshot) == len(self._periods) and all(
+                r.stamp == newest for r in snapshot.values())
+            left = deadline - time.monotonic()
+            if complete or left <= 0 or stop.is_set():
+                return snapshot
+            if self.readings.arrived.wait(left):
+                self.readings.arrived.clear()
+
+    def state_message(self, stamp: float) -> RobotState:
+        state = self.controller.state
+        return RobotState(stamp, state.behaviour, state.tracked,
+                          state.zone.value if state.zone else None)
+
+    def shutdown(self) -> None:
+        """Stop the body, delete it, drop the token; quick enough for a 2 s exit."""
+        if self.robot_id is None:
+            return
+        try:
+            self._cmd.put(encode(Twist(0.0, 0.0)))
+            for _ in self.session.get(keys.delete_key(self.prefix),
+                                      payload=encode(DeleteRequest(self.robot_id)), timeout=1.0):
+                break
+        except zenoh.ZError as exc:
+            log.warning("%s: could not delete the body: %s", self.robot_id, exc)
+        for entity in self._entities:
+            entity.undeclare()
+        self._entities = []
+
+
+def _error_text(payload: bytes) -> str:
+    try:
+        return decode(payload, Error).error
+    except msgspec.DecodeError:
+        return payload.decode("utf-8", "replace")
+
+
+def open_session(config: zenoh.Config, stop: threading.Event, timeout: float) -> zenoh.Session:
+    """Open a Zenoh session, retrying while the router is not up yet (clients fail at once)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return zenoh.open(config)
+        except zenoh.ZError as exc:
+            if time.monotonic() > deadline or stop.is_set():
+                raise WallsimError("zenoh", f"cannot open a session: {exc}") from None
+            stop.wait(0.25)
+
+
+# ---------------------------------------------------------------------- CLI
+def add_arguments(parser) -> None:
+    parser.add_argument("--id", default=None, help="robot id (default: the server names it)")
+    parser.add_argument("--description", default=None, metavar="FILE",
+                        help="robot description YAML (default: the shipped default robot)")
+    parser.add_argument("--params", default=None, metavar="FILE",
+                        help="wall follower parameters YAML (default: the shipped defaults)")
+    parser.add_argument("--x-range", nargs=2, type=float, default=None, metavar=("MIN", "MAX"))
+    parser.add_argument("--y-range", nargs=2, type=float, default=None, metavar=("MIN", "MAX"))
+    parser.add_argument("--seed", type=int, default=None, help="start pose seed")
+    parser.add_argument("--prefix", default=keys.DEFAULT_PREFIX)
+    parser.add_argument("--spawn-timeout", type=float, default=30.0, metavar="S",
+                        help="wall seconds to wait for a server (default %(default)s)")
+    add_zenoh_arguments(parser, default_mode="client", default_connect=[DEFAULT_ENDPOINT])
+
+
+def region_from_args(args) -> Region | None:
+    if args.x_range is None and args.y_range is None:
+        return None
+    if args.x_range is None or args.y_range is None:
+        raise WallsimError("--x-range/--y-range", "give both X and Y limits, or neither")
+    for flag, (lo, hi) in (("--x-range", args.x_range), ("--y-range", args.y_range)):
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+            raise WallsimError(flag, f"expected finite MIN <= MAX, got {lo} {hi}")
+    return Region(tuple(args.x_range), tuple(args.y_range))
+
+
+def run(args) -> int:
+    setup_logging()
+    if args.id is not None and not keys.valid_robot_id(args.id):
+        raise WallsimError("--id", f"invalid robot id {args.id!r}")
+    description = load_description(args.description)
+    controller = WallFollower(sonars_of(description), load_params(args.params))
+    options = RobotOptions(args.prefix, args.id, region_from_args(args), args.seed,
+                           args.spawn_timeout)
+    config = config_from_args(args)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    session = open_session(config, stop, args.spawn_timeout)
+    node = RobotNode(session, description, controller, options)
+    try:
+        spawned = node.spawn(stop)
+        log.info("%s: spawned at (%.3f, %.3f, %.3f)", spawned.id, spawned.pose.x,
+                 spawned.pose.y, spawned.pose.theta)
+        node.run(stop)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.shutdown()
+        session.close()
+    log.info("%s: stopped", node.robot_id)
+    return 0

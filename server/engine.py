@@ -1,0 +1,372 @@
+"""The world engine: robots' bodies, kinematics, collisions and sonars. No Zenoh here.
+
+State is kept as arrays (one row per robot, one per sensor, one per ray) so that a tick is a
+handful of NumPy expressions whatever the robot count. ``World.step(dt)`` advances whole
+physics ticks (fixed rate, 50 Hz by default) and returns what happened: sonar readings that
+fell due and collision events. Everything random comes from seeded generators, so a run is
+deterministic for its seeds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from common.messages import Pose, Region, RobotDescription, SensorDescription
+from server.raycast import cast_rays, point_segment_distance
+
+if TYPE_CHECKING:
+    from common.maps import WorldMap
+
+PLACEMENT_TRIES = 50  # the paper's rule: 50 random tries, then the map's default pose
+_EPS = 1e-9
+
+
+class PlacementError(ValueError):
+    """A pose that collides or leaves the arena, or an unknown / duplicate robot id."""
+
+
+@dataclass(frozen=True)
+class SonarReading:
+    robot_id: str
+    sensor: SensorDescription
+    seq: int
+    stamp: float
+    range: float  # REP-117: +inf no return, -inf closer than min_range
+
+
+@dataclass(frozen=True)
+class CollisionEvent:
+    robot_id: str
+    stamp: float
+    x: float
+    y: float
+    count: int
+
+
+@dataclass
+class StepResult:
+    sim_time: float
+    readings: list[SonarReading] = field(default_factory=list)
+    collisions: list[CollisionEvent] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Placement:
+    pose: Pose
+    fallback: bool  # True when random placement failed and the default pose was used
+    tries: int
+
+
+def wrap_angle(theta):
+    """Wrap to [-pi, pi)."""
+    return (np.asarray(theta) + math.pi) % (2 * math.pi) - math.pi
+
+
+def integrate_arc(x, y, theta, linear, angular, dt):
+    """Exact unicycle motion along the arc for constant velocities over dt (vectorised)."""
+    x, y, theta = np.asarray(x, float), np.asarray(y, float), np.asarray(theta, float)
+    linear, angular = np.asarray(linear, float), np.asarray(angular, float)
+    turn = angular * dt
+    straight = np.abs(turn) < 1e-9
+    safe_w = np.where(straight, 1.0, angular)
+    new_theta = theta + turn
+    arc_x = (linear / safe_w) * (np.sin(new_theta) - np.sin(theta))
+    arc_y = -(linear / safe_w) * (np.cos(new_theta) - np.cos(theta))
+    mid = theta + turn / 2  # second-order straight-line step for |w dt| ~ 0
+    line_x, line_y = linear * dt * np.cos(mid), linear * dt * np.sin(mid)
+    return (x + np.where(straight, line_x, arc_x), y + np.where(straight, line_y, arc_y),
+            wrap_angle(new_theta))
+
+
+def ray_offsets(sensor: SensorDescription) -> np.ndarray:
+    """Angles of the rays across a sonar cone, edges included (STDR: one per degree)."""
+    count = sensor.rays or max(2, int(math.ceil(math.degrees(sensor.field_of_view))) + 1)
+    half = sensor.field_of_view / 2
+    return np.linspace(-half, half, max(2, count))
+
+
+class World:
+    """Every robot's body in one map; call ``step(dt)`` to advance simulated time."""
+
+    def __init__(self, world_map: WorldMap, *, physics_rate: float = 50.0, seed: int = 0,
+                 cmd_timeout: float | None = 0.5):
+        if physics_rate <= 0:
+            raise ValueError("physics_rate must be positive")
+        self.map = world_map
+        self.tick_dt = 1.0 / physics_rate
+        self.cmd_timeout = cmd_timeout
+        self.seed = seed
+        self._rng = np.random.default_rng(seed)
+        self._segments = np.asarray(world_map.segments, dtype=float).reshape(-1, 4)
+        self._ticks = 0
+        self._pending = 0.0  # dt not yet worth a whole tick
+        self._ids: list[str] = []
+        self._index: dict[str, int] = {}
+        self._descriptions: list[RobotDescription] = []
+        self._noise_rngs: list[np.random.Generator] = []
+        # one row per robot
+        self._pose = np.zeros((0, 3))
+        self._cmd = np.zeros((0, 2))
+        self._vel = np.zeros((0, 2))
+        self._cmd_time = np.zeros(0)
+        self._blocked = np.zeros(0, bool)
+        self._collisions = np.zeros(0, int)
+        self._distance = np.zeros(0)
+        self._rebuild_sensor_tables()
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def sim_time(self) -> float:
+        return self._ticks * self.tick_dt
+
+    @property
+    def robot_ids(self) -> list[str]:
+        return list(self._ids)
+
+    def __contains__(self, robot_id: str) -> bool:
+        return robot_id in self._index
+
+    def __len__(self) -> int:
+        return len(self._ids)
+
+    def description(self, robot_id: str) -> RobotDescription:
+        return self._descriptions[self._row(robot_id)]
+
+    def pose(self, robot_id: str) -> Pose:
+        x, y, theta = self._pose[self._row(robot_id)]
+        return Pose(float(x), float(y), float(theta))
+
+    def velocity(self, robot_id: str) -> tuple[float, float]:
+        linear, angular = self._vel[self._row(robot_id)]
+        return float(linear), float(angular)
+
+    def collisions(self, robot_id: str) -> int:
+        return int(self._collisions[self._row(robot_id)])
+
+    def distance_travelled(self, robot_id: str) -> float:
+        return float(self._distance[self._row(robot_id)])
+
+    def poses(self) -> np.ndarray:
+        """(N, 3) array of x, y, theta, rows in ``robot_ids`` order (a copy)."""
+        return self._pose.copy()
+
+    def is_free(self, x: float, y: float, radius: float) -> bool:
+        return bool(self._free(np.array([[x, y]]), np.array([radius]))[0])
+
+    # ------------------------------------------------------------------ robots
+    def place(self, radius: float, region: Region | None, rng: np.random.Generator) -> Placement:
+        """The paper's rule: random pose in the region, 50 tries, then the default pose.
+
+        The heading is random in every case; without a region the map's default start
+        region is used, and without either the default spawn position.
+        """
+        region = region or self.map.start_region
+        if region is not None:
+            (x0, x1), (y0, y1) = sorted(region.x), sorted(region.y)
+            for tries in range(1, PLACEMENT_TRIES + 1):
+                x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
+                theta = rng.uniform(-math.pi, math.pi)
+                if self.is_free(x, y, radius):
+                    return Placement(Pose(float(x), float(y), float(theta)), False, tries)
+        else:
+            tries = 0
+        spawn = self.map.spawn
+        theta = float(rng.uniform(-math.pi, math.pi))
+        return Placement(Pose(spawn.x, spawn.y, theta), region is not None, tries)
+
+    def spawn(self, robot_id: str, description: RobotDescription, *, pose: Pose | None = None,
+              region: Region | None = None, seed: int | None = None) -> Placement:
+        """Add a robot at ``pose`` (must be free) or by the placement rule."""
+        if robot_id in self._index:
+            raise PlacementError(f"duplicate robot id {robot_id!r}")
+        seed = int(self._rng.integers(2**63)) if seed is None else seed
+        rng = np.random.default_rng(seed)
+        if pose is not None:
+            self._check_free(pose, description.radius)
+            placement = Placement(Pose(pose.x, pose.y, float(wrap_angle(pose.theta))), False, 0)
+        else:
+            placement = self.place(description.radius, region, rng)
+        self._ids.append(robot_id)
+        self._index[robot_id] = len(self._ids) - 1
+        self._descriptions.append(description)
+        self._noise_rngs.append(np.random.default_rng([seed, 1]))
+        p = placement.pose
+        self._pose = np.vstack([self._pose, [p.x, p.y, p.theta]])
+        self._cmd = np.vstack([self._cmd, [0.0, 0.0]])
+        self._vel = np.vstack([self._vel, [0.0, 0.0]])
+        self._cmd_time = np.append(self._cmd_time, self.sim_time)
+        self._blocked = np.append(self._blocked, False)
+        self._collisions = np.append(self._collisions, 0)
+        self._distance = np.append(self._distance, 0.0)
+        self._rebuild_sensor_tables()
+        return placement
+
+    def remove(self, robot_id: str) -> None:
+        row = self._row(robot_id)
+        keep = np.arange(len(self._ids)) != row
+        del self._ids[row], self._descriptions[row], self._noise_rngs[row]
+        self._index = {rid: i for i, rid in enumerate(self._ids)}
+        for name in ("_pose", "_cmd", "_vel", "_cmd_time", "_blocked", "_collisions", "_distance"):
+            setattr(self, name, getattr(self, name)[keep])
+        self._rebuild_sensor_tables()
+
+    def move(self, robot_id: str, pose: Pose) -> None:
+        """Teleport a robot (STDR's "replace"); refused if the footprint would collide."""
+        row = self._row(robot_id)
+        self._check_free(pose, self._descriptions[row].radius)
+        self._pose[row] = (pose.x, pose.y, float(wrap_angle(pose.theta)))
+        self._vel[row] = 0.0
+        self._blocked[row] = False
+
+    def command(self, robot_id: str, linear: float, angular: float) -> None:
+        """Set the velocity command, clamped to the description's limits."""
+        if not (math.isfinite(linear) and math.isfinite(angular)):
+            raise ValueError("velocities must be finite")
+        row = self._row(robot_id)
+        limits = self._descriptions[row].limits
+        self._cmd[row] = (min(max(linear, -limits.linear), limits.linear),
+                          min(max(angular, -limits.angular), limits.angular))
+        self._cmd_time[row] = self.sim_time
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, dt: float) -> StepResult:
+        """Advance by dt seconds of simulated time, in whole physics ticks.
+
+        A dt that is not a multiple of the tick is carried over to the next call.
+        """
+        result = StepResult(self.sim_time)
+        self._pending += dt
+        while self._pending >= self.tick_dt - _EPS:
+            self._pending -= self.tick_dt
+            self._tick(result)
+        result.sim_time = self.sim_time
+        return result
+
+    def sense_all(self) -> list[SonarReading]:
+        """Read every sonar now, without touching its schedule (for tests and tools)."""
+        return self._sense(np.ones(len(self._s_robot), bool), advance=False)
+
+    def _tick(self, result: StepResult) -> None:
+        self._ticks += 1
+        now = self.sim_time
+        if len(self._ids):
+            self._apply_cmd_timeout(now)
+            self._move_bodies(now, result)
+        due = self._s_next <= now + _EPS
+        if due.any():
+            result.readings.extend(self._sense(due, advance=True))
+
+    def _apply_cmd_timeout(self, now: float) -> None:
+        if self.cmd_timeout is not None:
+            stale = now - self._cmd_time > self.cmd_timeout + _EPS
+            self._cmd[stale] = 0.0
+
+    def _move_bodies(self, now: float, result: StepResult) -> None:
+        velocity = self._cmd.copy()
+        for row, description in enumerate(self._descriptions):
+            noise = description.noise
+            if noise.linear or noise.angular:
+                rng = self._noise_rngs[row]
+                velocity[row, 0] *= 1.0 + rng.normal(0.0, noise.linear)
+                velocity[row, 1] *= 1.0 + rng.normal(0.0, noise.angular)
+        x, y, theta = integrate_arc(*self._pose.T, velocity[:, 0], velocity[:, 1], self.tick_dt)
+        new_xy = np.column_stack([x, y])
+        moving = np.hypot(new_xy[:, 0] - self._pose[:, 0], new_xy[:, 1] - self._pose[:, 1]) > 0
+        free = np.ones(len(self._ids), bool)
+        if moving.any():
+            free[moving] = self._free(new_xy[moving], self._radius[moving])
+        self._distance[free] += np.hypot(x - self._pose[:, 0], y - self._pose[:, 1])[free]
+        self._pose[free] = np.column_stack([x, y, theta])[free]
+        self._vel = np.where(free[:, None], velocity, 0.0)
+        for row in np.flatnonzero(~free & ~self._blocked):  # a new bump, not a held push
+            self._collisions[row] += 1
+            px, py, _ = self._pose[row]
+            result.collisions.append(CollisionEvent(self._ids[row], now, float(px), float(py),
+                                                    int(self._collisions[row])))
+        self._blocked = ~free
+
+    # ------------------------------------------------------------------ sensing
+    def _rebuild_sensor_tables(self) -> None:
+        """Flat per-sensor and per-ray tables; rebuilt on spawn and remove (rare)."""
+        sensors = [(row, s) for row, d in enumerate(self._descriptions) for s in d.sensors]
+        old = {}
+        if hasattr(self, "_s_key"):
+            old = {k: (n, q) for k, n, q in zip(self._s_key, self._s_next, self._s_seq)}
+        self._radius = np.array([d.radius for d in self._descriptions], float)
+        self._s_list = [s for _, s in sensors]
+        self._s_robot = np.array([row for row, _ in sensors], int)
+        self._s_key = [(self._ids[row], s.name) for row, s in sensors]
+        self._s_mount = np.array([[s.pose.x, s.pose.y, s.pose.theta] for _, s in sensors],
+                                 float).reshape(-1, 3)
+        self._s_min = np.array([s.min_range for _, s in sensors], float)
+        self._s_max = np.array([s.max_range for _, s in sensors], float)
+        self._s_noise = np.array([s.noise_std for _, s in sensors], float)
+        self._s_period = np.array([1.0 / s.rate for _, s in sensors], float)
+        # schedule and sequence survive a rebuild; a new sensor reads on the next tick
+        self._s_next = np.array([old.get(k, (self.sim_time, 0))[0] for k in self._s_key], float)
+        self._s_seq = np.array([old.get(k, (0, 0))[1] for k in self._s_key], int)
+        offsets = [ray_offsets(s) for _, s in sensors]
+        self._r_sensor = np.repeat(np.arange(len(sensors)), [len(o) for o in offsets]).astype(int)
+        self._r_angle = np.concatenate(offsets) if offsets else np.zeros(0)
+
+    def _sense(self, due: np.ndarray, advance: bool) -> list[SonarReading]:
+        now = self.sim_time
+        sensor_ids = np.flatnonzero(due)
+        rays = np.flatnonzero(due[self._r_sensor])
+        ray_sensor = self._r_sensor[rays]
+        robot_pose = self._pose[self._s_robot[ray_sensor]]
+        mount = self._s_mount[ray_sensor]
+        cos_r, sin_r = np.cos(robot_pose[:, 2]), np.sin(robot_pose[:, 2])
+        origin = np.column_stack([robot_pose[:, 0] + cos_r * mount[:, 0] - sin_r * mount[:, 1],
+                                  robot_pose[:, 1] + sin_r * mount[:, 0] + cos_r * mount[:, 1]])
+        angle = robot_pose[:, 2] + mount[:, 2] + self._r_angle[rays]
+        direction = np.column_stack([np.cos(angle), np.sin(angle)])
+        distance = cast_rays(origin, direction, self._segments)
+        nearest = np.full(len(self._s_robot), np.inf)
+        np.minimum.at(nearest, ray_sensor, distance)
+        readings = []
+        for s in sensor_ids:
+            value = nearest[s]
+            if self._s_noise[s] > 0 and math.isfinite(value):
+                rng = self._noise_rngs[self._s_robot[s]]
+                value = value + rng.normal(0.0, self._s_noise[s])
+            if value > self._s_max[s]:
+                value = math.inf
+            elif value < self._s_min[s]:
+                value = -math.inf
+            seq = int(self._s_seq[s])
+            if advance:
+                self._s_seq[s] += 1
+                self._s_next[s] += self._s_period[s]
+                if self._s_next[s] <= now + _EPS:  # a sensor never fires twice in one tick
+                    self._s_next[s] = now + self._s_period[s]
+            robot_id, _ = self._s_key[s]
+            readings.append(SonarReading(robot_id, self._s_list[s], seq, now, float(value)))
+        if advance:
+            return readings
+
+    # ------------------------------------------------------------------ geometry
+    def _free(self, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:
+        """Footprints clear of every wall and inside the arena bounds."""
+        xmin, ymin, xmax, ymax = self.map.bounds
+        inside = ((xy[:, 0] - radius >= xmin) & (xy[:, 0] + radius <= xmax)
+                  & (xy[:, 1] - radius >= ymin) & (xy[:, 1] + radius <= ymax))
+        clear = point_segment_distance(xy, self._segments) > radius
+        return inside & clear
+
+    def _check_free(self, pose: Pose, radius: float) -> None:
+        if not all(map(math.isfinite, (pose.x, pose.y, pose.theta))):
+            raise PlacementError("pose must be finite")
+        if not self.is_free(pose.x, pose.y, radius):
+            raise PlacementError(f"pose ({pose.x:.3f}, {pose.y:.3f}) collides with a wall "
+                                 "or leaves the arena")
+
+    def _row(self, robot_id: str) -> int:
+        try:
+            return self._index[robot_id]
+        except KeyError:
+            raise PlacementError(f"unknown robot id {robot_id!r}") from None

@@ -1,0 +1,340 @@
+"""``wallsim server``: the world engine served over Zenoh.
+
+A thin shell. One loop owns the World: it drains every Zenoh channel (queries, commands,
+liveliness), steps the engine in fixed physics ticks paced by the wall clock, and publishes
+what the tick produced. Handlers are channels polled from the loop, never callbacks, so no
+lock is needed and a slow client can never stall the simulation.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import signal
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+import msgspec
+import zenoh
+
+from common import keys
+from common.description import load_description, validate_description
+from common.errors import WallsimError
+from common.logs import RateLimitedLog, setup_logging
+from common.maps import WorldMap, load_map
+from common.messages import (ULTRASOUND, Clock, Collision, DeleteRequest, Error, MapInfo,
+                             MoveRequest, Odometry, Range, RobotDescription, ServerStatus,
+                             Spawned, SpawnRequest, Twist, decode, encode, is_finite)
+from common.zconfig import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
+from server.engine import PlacementError, StepResult, World
+
+log = logging.getLogger("wallsim.server")
+
+MAX_CATCH_UP = 0.25  # s of simulated time: further behind than this, the clock re-anchors
+CHANNEL_DEPTH = 65536
+
+
+@dataclass
+class RobotLink:
+    """A robot's publishers (kept referenced: dropping one undeclares it)."""
+
+    sonars: dict[str, zenoh.Publisher]
+    odom: zenoh.Publisher
+    collision: zenoh.Publisher
+    odom_seq: int = 0
+
+
+@dataclass
+class ServerOptions:
+    prefix: str = keys.DEFAULT_PREFIX
+    realtime_factor: float = 1.0
+    odom_rate: float = 10.0
+    clock_rate: float = 10.0
+    default_description: RobotDescription | None = None
+
+
+@dataclass
+class Rejections:
+    """Counts of dropped inputs, by reason; logged once in a while, never raised."""
+
+    counts: Counter = field(default_factory=Counter)
+    log: RateLimitedLog = field(default_factory=lambda: RateLimitedLog(log, period=10.0))
+
+    def count(self, reason: str, detail: str) -> None:
+        self.counts[reason] += 1
+        self.log.warning(reason, f"rejected ({reason}): {detail}", self.counts[reason])
+
+
+class ServerNode:
+    def __init__(self, session: zenoh.Session, world: World, options: ServerOptions):
+        self.session = session
+        self.world = world
+        self.options = options
+        self.prefix = options.prefix
+        self.default_description = options.default_description or load_description()
+        self.rejected = Rejections()
+        self._links: dict[str, RobotLink] = {}
+        self._next_robot_number = 0
+        p = self.prefix
+        fifo = zenoh.handlers.FifoChannel
+        self._queryables = {
+            keys.map_key(p): (session.declare_queryable(keys.map_key(p), fifo(256)),
+                              self._on_map),
+            keys.spawn_key(p): (session.declare_queryable(keys.spawn_key(p), fifo(1024)),
+                                self._on_spawn),
+            keys.delete_key(p): (session.declare_queryable(keys.delete_key(p), fifo(1024)),
+                                 self._on_delete),
+            keys.move_key(p): (session.declare_queryable(keys.move_key(p), fifo(1024)),
+                               self._on_move),
+            keys.status_key(p): (session.declare_queryable(keys.status_key(p), fifo(256)),
+                                 self._on_status),
+        }
+        self._commands = session.declare_subscriber(keys.any_robot(p, "cmd_vel"),
+                                                    fifo(CHANNEL_DEPTH))
+        self._alive = session.liveliness().declare_subscriber(keys.any_alive(p), fifo(4096),
+                                                              history=True)
+        self._clock = session.declare_publisher(keys.clock_key(p))
+        self._map_reply = encode(MapInfo(world.map.name, tuple(world.map.bounds),
+                                         [tuple(s) for s in world.map.segments.tolist()]))
+
+    # ------------------------------------------------------------------ the loop
+    def run(self, stop: threading.Event) -> None:
+        """Step the world in real time (times the factor) until ``stop`` is set."""
+        world, rtf = self.world, self.options.realtime_factor
+        tick = world.tick_dt
+        odom_period = 1.0 / self.options.odom_rate
+        clock_period = 1.0 / self.options.clock_rate
+        next_odom = next_clock = world.sim_time
+        anchor_wall, anchor_sim = time.monotonic(), world.sim_time
+        while not stop.is_set():
+            self.poll()
+            if rtf > 0:
+                target = anchor_sim + (time.monotonic() - anchor_wall) * rtf
+                if target - world.sim_time > MAX_CATCH_UP:  # too slow: drop time, not ticks
+                    anchor_wall, anchor_sim = time.monotonic(), world.sim_time
+                    target = world.sim_time + tick
+                if target < world.sim_time + tick:
+                    wait = (world.sim_time + tick - target) / rtf
+                    stop.wait(min(wait, 0.005))
+                    continue
+            self.publish(world.step(tick))
+            if world.sim_time >= next_odom - 1e-9:
+                next_odom = world.sim_time + odom_period
+                self.publish_odometry()
+            if world.sim_time >= next_clock - 1e-9:
+                next_clock = world.sim_time + clock_period
+                self._clock.put(encode(Clock(world.sim_time, rtf)))
+
+    def poll(self) -> None:
+        """Handle everything that arrived since the last tick."""
+        while (sample := self._alive.try_recv()) is not None:
+            self._on_liveliness(sample)
+        while (sample := self._commands.try_recv()) is not None:
+            self._on_command(sample)
+        for queryable, handler in self._queryables.values():
+            while (query := queryable.try_recv()) is not None:
+                with query:
+                    handler(query)
+
+    # ------------------------------------------------------------------ publishing
+    def publish(self, result: StepResult) -> None:
+        for reading in result.readings:
+            link = self._links.get(reading.robot_id)
+            if link is None:
+                continue
+            s = reading.sensor
+            message = Range(reading.stamp, reading.seq, f"{reading.robot_id}/{s.name}",
+                            ULTRASOUND, s.field_of_view, s.min_range, s.max_range, reading.range)
+            link.sonars[s.name].put(encode(message))
+        for event in result.collisions:
+            log.info("collision: %s at (%.3f, %.3f), %d so far", event.robot_id, event.x,
+                     event.y, event.count)
+            link = self._links.get(event.robot_id)
+            if link is not None:
+                link.collision.put(encode(Collision(event.stamp, event.x, event.y, event.count)))
+
+    def publish_odometry(self) -> None:
+        now = self.world.sim_time
+        poses = self.world.poses()
+        for row, robot_id in enumerate(self.world.robot_ids):
+            link = self._links[robot_id]
+            linear, angular = self.world.velocity(robot_id)
+            x, y, theta = poses[row]
+            link.odom.put(encode(Odometry(now, link.odom_seq, float(x), float(y), float(theta),
+                                          linear, angular)))
+            link.odom_seq += 1
+
+    # ------------------------------------------------------------------ inputs
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        robot_id = keys.robot_id_of(key, self.prefix)
+        try:
+            twist = decode(sample.payload.to_bytes(), Twist)
+        except msgspec.DecodeError as exc:
+            self.rejected.count("malformed", f"{key}: {exc}")
+            return
+        if not is_finite(twist.linear, twist.angular):
+            self.rejected.count("non_finite", f"{key}: {twist.linear}, {twist.angular}")
+            return
+        if robot_id not in self.world:
+            self.rejected.count("unknown_robot", key)
+            return
+        self.world.command(robot_id, twist.linear, twist.angular)
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        robot_id = keys.robot_id_of(str(sample.key_expr), self.prefix)
+        if sample.kind == zenoh.SampleKind.DELETE and robot_id in self.world:
+            self._remove(robot_id, "its liveliness token is gone")
+
+    def _on_map(self, query: zenoh.Query) -> None:
+        query.reply(query.key_expr, self._map_reply)
+
+    def _on_status(self, query: zenoh.Query) -> None:
+        status = ServerStatus(self.world.map.name, self.world.robot_ids, self.world.sim_time,
+                              self.options.realtime_factor, dict(self.rejected.counts))
+        query.reply(query.key_expr, encode(status))
+
+    def _on_spawn(self, query: zenoh.Query) -> None:
+        request = self._decode_query(query, SpawnRequest, empty_ok=True)
+        if request is None:
+            return
+        try:
+            robot_id = self._spawn(request)
+        except (PlacementError, WallsimError, ValueError) as exc:
+            self._refuse(query, "spawn", str(exc))
+            return
+        query.reply(query.key_expr, encode(Spawned(robot_id, self.world.pose(robot_id))))
+
+    def _on_delete(self, query: zenoh.Query) -> None:
+        request = self._decode_query(query, DeleteRequest)
+        if request is None:
+            return
+        if request.id not in self.world:
+            self._refuse(query, "delete", f"unknown robot id {request.id!r}")
+            return
+        self._remove(request.id, "deleted on request")
+        query.reply(query.key_expr, encode(DeleteRequest(request.id)))
+
+    def _on_move(self, query: zenoh.Query) -> None:
+        request = self._decode_query(query, MoveRequest)
+        if request is None:
+            return
+        try:
+            self.world.move(request.id, request.pose)
+        except PlacementError as exc:
+            self._refuse(query, "move", str(exc))
+            return
+        pose = self.world.pose(request.id)
+        log.info("moved %s to (%.3f, %.3f, %.3f)", request.id, pose.x, pose.y, pose.theta)
+        query.reply(query.key_expr, encode(Spawned(request.id, pose)))
+
+    # ------------------------------------------------------------------ helpers
+    def _decode_query(self, query: zenoh.Query, kind: type, empty_ok: bool = False):
+        payload = query.payload
+        data = payload.to_bytes() if payload is not None else b""
+        if not data and empty_ok:
+            return kind()
+        try:
+            return decode(data, kind)
+        except msgspec.DecodeError as exc:
+            self._refuse(query, "bad_query", f"{query.key_expr}: invalid payload: {exc}")
+            return None
+
+    def _refuse(self, query: zenoh.Query, reason: str, message: str) -> None:
+        self.rejected.count(reason, message)
+        query.reply_err(encode(Error(message)))
+
+    def _spawn(self, request: SpawnRequest) -> str:
+        robot_id = request.id if request.id is not None else self._new_robot_id()
+        if not keys.valid_robot_id(robot_id):
+            raise ValueError(f"invalid robot id {robot_id!r}: use letters, digits, '_', '-', "
+                             "'.', at most 64, not 'spawn', 'delete' or 'move'")
+        description = request.description or self.default_description
+        if request.description is not None:
+            validate_description(description, "description")
+        region = request.region
+        if region is not None and not is_finite(*region.x, *region.y):
+            raise ValueError("region must be finite")
+        placement = self.world.spawn(robot_id, description, pose=request.pose, region=region,
+                                     seed=request.seed)
+        p = self.prefix
+        self._links[robot_id] = RobotLink(
+            sonars={s.name: self.session.declare_publisher(keys.sonar_key(p, robot_id, s.name))
+                    for s in description.sensors},
+            odom=self.session.declare_publisher(keys.odom_key(p, robot_id)),
+            collision=self.session.declare_publisher(keys.collision_key(p, robot_id)))
+        pose = placement.pose
+        how = (f", default pose after {placement.tries} tries" if placement.fallback else "")
+        log.info("spawned %s at (%.3f, %.3f, %.3f)%s", robot_id, pose.x, pose.y, pose.theta, how)
+        return robot_id
+
+    def _new_robot_id(self) -> str:
+        while True:  # a counter that is never reused, skipping ids taken by name
+            robot_id = f"robot{self._next_robot_number}"
+            self._next_robot_number += 1
+            if robot_id not in self.world:
+                return robot_id
+
+    def _remove(self, robot_id: str, why: str) -> None:
+        self.world.remove(robot_id)
+        link = self._links.pop(robot_id, None)
+        if link is not None:
+            for publisher in (*link.sonars.values(), link.odom, link.collision):
+                publisher.undeclare()
+        log.info("deleted %s (%s)", robot_id, why)
+
+
+# ---------------------------------------------------------------------- CLI
+def add_arguments(parser) -> None:
+    parser.add_argument("--map", required=True, metavar="PATH", help="vector or map_server map")
+    parser.add_argument("--prefix", default=keys.DEFAULT_PREFIX, help="key prefix (default "
+                        "%(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="world seed (default %(default)s)")
+    parser.add_argument("--realtime-factor", type=float, default=1.0, metavar="F",
+                        help="simulated seconds per wall second; 0 = as fast as possible")
+    parser.add_argument("--cmd-timeout", type=float, default=0.5, metavar="S",
+                        help="simulated seconds without a command before a robot stops")
+    parser.add_argument("--physics-rate", type=float, default=50.0, metavar="HZ")
+    parser.add_argument("--odom-rate", type=float, default=10.0, metavar="HZ")
+    parser.add_argument("--description", default=None, metavar="FILE",
+                        help="the robot spawned when a request names none")
+    add_zenoh_arguments(parser, default_mode="router", default_listen=[DEFAULT_ENDPOINT])
+
+
+def _check_positive(value: float, flag: str, allow_zero: bool = False) -> None:
+    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        raise WallsimError(flag, f"expected a {'non-negative' if allow_zero else 'positive'} "
+                           f"number, got {value}")
+
+
+def run(args) -> int:
+    setup_logging()
+    _check_positive(args.realtime_factor, "--realtime-factor", allow_zero=True)
+    _check_positive(args.cmd_timeout, "--cmd-timeout", allow_zero=True)
+    _check_positive(args.physics_rate, "--physics-rate")
+    _check_positive(args.odom_rate, "--odom-rate")
+    world_map: WorldMap = load_map(args.map)
+    description = load_description(args.description)
+    world = World(world_map, physics_rate=args.physics_rate, seed=args.seed,
+                  cmd_timeout=args.cmd_timeout or None)
+    config = config_from_args(args)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    try:
+        session = zenoh.open(config)
+    except zenoh.ZError as exc:
+        raise WallsimError("zenoh", f"cannot open a session: {exc}") from None
+    try:
+        options = ServerOptions(args.prefix, args.realtime_factor, args.odom_rate,
+                                default_description=description)
+        node = ServerNode(session, world, options)
+        log.info("serving map %r (%d segments) on prefix %r, realtime factor %g", world_map.name,
+                 len(world_map.segments), args.prefix, args.realtime_factor)
+        node.run(stop)
+    finally:
+        session.close()
+    log.info("stopped")
+    return 0
