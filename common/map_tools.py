@@ -1,4 +1,4 @@
-"""``wallsim map ...``: inspect a map (``check``) and draw a map as a map_server image (``render``)."""
+"""``wallsim map ...``: inspect a map (``check``), draw one as a map_server image (``render``)."""
 
 from __future__ import annotations
 
@@ -23,15 +23,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     check = sub.add_parser("check", help="load a map of either kind and summarise it")
     check.add_argument("path", help="a vector map or a map_server YAML")
-    check.add_argument("--json", action="store_true", help="print one JSON object: name, bounds, segments")
+    check.add_argument(
+        "--json", action="store_true", help="print one JSON object: name, bounds, segments"
+    )
     check.set_defaults(_map_run=run_check)
 
     render = sub.add_parser("render", help="draw a map's walls into a map_server YAML + PGM")
     render.add_argument("source", help="the map to draw (usually a vector map)")
     render.add_argument("out", help="the map_server YAML to write")
-    render.add_argument("--resolution", type=float, default=0.05, help="metres per pixel (default 0.05)")
-    render.add_argument("--thickness", type=float, default=0.1, help="wall thickness in metres (default 0.1)")
-    render.add_argument("--image", help="PGM file name, relative to OUT's folder (default: OUT with .pgm)")
+    render.add_argument(
+        "--resolution", type=float, default=0.05, help="metres per pixel (default 0.05)"
+    )
+    render.add_argument(
+        "--thickness", type=float, default=0.1, help="wall thickness in metres (default 0.1)"
+    )
+    render.add_argument(
+        "--image", help="PGM file name, relative to OUT's folder (default: OUT with .pgm)"
+    )
     render.set_defaults(_map_run=run_render)
 
 
@@ -45,7 +53,11 @@ def run(args: argparse.Namespace) -> int:
 def run_check(args: argparse.Namespace) -> int:
     world = load_map(args.path)
     if args.json:
-        print(json.dumps({"name": world.name, "bounds": list(world.bounds), "segments": len(world.segments)}))
+        print(
+            json.dumps(
+                {"name": world.name, "bounds": list(world.bounds), "segments": len(world.segments)}
+            )
+        )
     else:
         print(describe(world))
     return 0
@@ -56,7 +68,8 @@ def describe(world: WorldMap) -> str:
     spawn = world.spawn
     lines = [
         f"{world.source}: map {world.name!r}",
-        f"  bounds:   x {xmin:g} .. {xmax:g} m, y {ymin:g} .. {ymax:g} m ({xmax - xmin:g} x {ymax - ymin:g} m)",
+        f"  bounds:   x {xmin:g} .. {xmax:g} m, y {ymin:g} .. {ymax:g} m"
+        f" ({xmax - xmin:g} x {ymax - ymin:g} m)",
         f"  segments: {len(world.segments)}",
         f"  spawn:    x {spawn.x:g} m, y {spawn.y:g} m, theta {spawn.theta:g} rad",
     ]
@@ -73,19 +86,26 @@ def run_render(args: argparse.Namespace) -> int:
     for option in ("resolution", "thickness"):
         value = getattr(args, option)
         if not (math.isfinite(value) and value > 0):
-            raise WallsimError(args.source, f"--{option}: expected a positive number, got {value:g}")
+            raise WallsimError(
+                args.source, f"--{option}: expected a positive number, got {value:g}"
+            )
     world = load_map(args.source)
     out = Path(args.out)
     image_name = args.image or out.with_suffix(".pgm").name
+    image_path = out.parent / image_name  # the YAML names it relative to itself
+    if image_path.resolve() == out.resolve():
+        raise WallsimError(out, "the image would overwrite the YAML; name it with --image")
     pixels, origin = rasterize(world, args.resolution, args.thickness)
-    write_pgm(out.parent / image_name, pixels)
+    write_pgm(image_path, pixels)
     _write_text(out, image_map_yaml(world, image_name, args.resolution, origin, args))
     height, width = pixels.shape
-    print(f"wrote {out} and {out.parent / image_name} ({width} x {height} px, {args.resolution:g} m/px)")
+    print(f"wrote {out} and {image_path} ({width} x {height} px, {args.resolution:g} m/px)")
     return 0
 
 
-def rasterize(world: WorldMap, resolution: float, thickness: float) -> tuple[np.ndarray, tuple[float, float]]:
+def rasterize(
+    world: WorldMap, resolution: float, thickness: float
+) -> tuple[np.ndarray, tuple[float, float]]:
     """Draw the walls as lines ``thickness`` wide: a grey image (row 0 at the top) and its origin.
 
     The image covers the map's bounds plus half a wall, so the arena's walls are whole.
@@ -97,7 +117,9 @@ def rasterize(world: WorldMap, resolution: float, thickness: float) -> tuple[np.
     width = math.ceil((xmax - xmin + 2 * margin) / resolution - 1e-9)
     height = math.ceil((ymax - ymin + 2 * margin) / resolution - 1e-9)
     if width * height > MAX_PIXELS:
-        raise WallsimError(world.source, f"--resolution: {resolution:g} m gives a {width} x {height} px image")
+        raise WallsimError(
+            world.source, f"--resolution: {resolution:g} m gives a {width} x {height} px image"
+        )
     origin = (xmin - margin, ymin - margin)
     xs = origin[0] + (np.arange(width) + 0.5) * resolution  # pixel centres
     ys = origin[1] + (height - np.arange(height) - 0.5) * resolution  # row 0 is the top
@@ -110,14 +132,19 @@ def rasterize(world: WorldMap, resolution: float, thickness: float) -> tuple[np.
 def write_pgm(path: Path, pixels: np.ndarray) -> None:
     """A binary (P5) 8-bit PGM."""
     height, width = pixels.shape
-    _write_bytes(path, f"P5\n{width} {height}\n255\n".encode("ascii") + pixels.astype(np.uint8).tobytes())
+    _write_bytes(
+        path, f"P5\n{width} {height}\n255\n".encode("ascii") + pixels.astype(np.uint8).tobytes()
+    )
 
 
-def image_map_yaml(world: WorldMap, image_name: str, resolution: float, origin: tuple[float, float], args) -> str:
+def image_map_yaml(
+    world: WorldMap, image_name: str, resolution: float, origin: tuple[float, float], args
+) -> str:
     spawn = world.spawn
     lines = [
         f"# Rendered by: wallsim map render {args.source} {args.out}"
-        f" --resolution {resolution:g} --thickness {args.thickness:g}",
+        f" --resolution {resolution:g} --thickness {args.thickness:g}"
+        + (f" --image {args.image}" if args.image else ""),
         f"image: {image_name}",
         f"resolution: {_num(resolution)}",
         f"origin: [{_num(origin[0])}, {_num(origin[1])}, 0.0]",

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import msgspec
+import msgspec.inspect
 import numpy as np
 import shapely
 from msgspec import Meta, Struct
@@ -64,7 +65,7 @@ class ArenaSpec(Struct, forbid_unknown_fields=True):
 
 
 class ArcSpec(Struct, forbid_unknown_fields=True):
-    """A circular arc from angle ``start`` to ``end`` (radians, counter-clockwise if end > start)."""
+    """An arc from angle ``start`` to ``end`` (radians; counter-clockwise if end > start)."""
 
     center: Point
     radius: PositiveFloat
@@ -156,12 +157,16 @@ def _decode(path: Path, data: bytes, document: dict, kind: type, words: dict | N
     try:
         spec = msgspec.yaml.decode(data, type=kind)
     except msgspec.ValidationError as exc:
-        raise WallsimError(path, _describe_validation_error(str(exc), document, words or {})) from None
+        raise WallsimError(
+            path, _describe_validation_error(str(exc), document, kind, words or {})
+        ) from None
     _check_finite(path, spec)
     return spec
 
 
-def _describe_validation_error(message: str, document: Any, words: dict[str, str]) -> str:
+def _describe_validation_error(
+    message: str, document: Any, kind: type, words: dict[str, str]
+) -> str:
     """Turn msgspec's ``Expected `float`, got `str` - at `$.resolution``` into
     ``resolution: expected a number, got 'abc'``."""
     text, _, where = message.partition(" - at `")
@@ -169,14 +174,18 @@ def _describe_validation_error(message: str, document: Any, words: dict[str, str
     if match := re.fullmatch(r"Object missing required field `(.+)`", text):
         return f"{_join(path, match[1])}: missing required field"
     if match := re.fullmatch(r"Object contains unknown field `(.+)`", text):
-        return f"{_join(path, match[1])}: unknown field"
+        allowed = _field_names(kind, path)
+        return f"{_join(path, match[1])}: unknown field (known fields: {', '.join(allowed)})"
     if match := re.fullmatch(r"Expected (.+?)(, got `(\w+)`)?", text):
         expected = words.get(path) or _type_words(match[1])
         if ", got " in expected:  # msgspec already said what it got ("of length 2, got 3")
             return f"{path}: expected {expected}"
         found = _lookup(document, path)
-        got = _describe_value(found) if found is not _MISSING else _type_words(f"`{match[3]}`")
-        return f"{path}: expected {expected}, got {got}"
+        if found is not _MISSING:
+            return f"{path}: expected {expected}, got {_describe_value(found)}"
+        return f"{path}: expected {expected}" + (
+            f", got {_type_words(f'`{match[3]}`')}" if match[3] else ""
+        )
     return f"{path or 'top level'}: {text[:1].lower()}{text[1:]}"
 
 
@@ -194,7 +203,36 @@ _TYPE_WORDS = {
 def _type_words(expected: str) -> str:
     expected = expected.replace(" | null", "")  # "optional" is implied by the field being there
     expected = expected.replace("`float` > 0.0", "a positive number")
-    return re.sub(r"`([^`]+)`", lambda m: " or ".join(_TYPE_WORDS.get(t, t) for t in m[1].split(" | ")), expected)
+    return re.sub(
+        r"`([^`]+)`",
+        lambda m: " or ".join(_TYPE_WORDS.get(t, t) for t in m[1].split(" | ")),
+        expected,
+    )
+
+
+def _field_names(kind: type, path: str) -> list[str]:
+    """The field names of the Struct found at ``path`` inside ``kind`` (a top-level Struct)."""
+    info = msgspec.inspect.type_info(kind)
+    for key, _index in re.findall(r"([^.\[\]]+)|\[(\d+)\]", path):
+        info = _without_none(info)
+        if key:
+            info = next((f.type for f in info.fields if f.encode_name == key), None)
+        else:
+            info = info.item_type
+    info = _without_none(info)
+    return (
+        [f.encode_name for f in info.fields]
+        if isinstance(info, msgspec.inspect.StructType)
+        else []
+    )
+
+
+def _without_none(info: Any) -> Any:
+    """``X | None`` -> ``X``."""
+    if isinstance(info, msgspec.inspect.UnionType):
+        rest = [t for t in info.types if not isinstance(t, msgspec.inspect.NoneType)]
+        return rest[0] if len(rest) == 1 else info
+    return info
 
 
 _MISSING = object()
@@ -280,14 +318,18 @@ def _wall_chain(path: Path, index: int, wall: WallSpec) -> tuple[np.ndarray, boo
     where = f"walls[{index}]"
     if len(kinds) != 1:
         got = " and ".join(kinds) if kinds else "none"
-        raise WallsimError(path, f"{where}: expected exactly one of polygon, polyline or arc, got {got}")
+        raise WallsimError(
+            path, f"{where}: expected exactly one of polygon, polyline or arc, got {got}"
+        )
     kind = kinds[0]
     if kind == "arc":
         return _arc_points(wall.arc), False
     points = getattr(wall, kind)
     needed = 3 if kind == "polygon" else 2
     if len(points) < needed:
-        raise WallsimError(path, f"{where}.{kind}: expected at least {needed} points, got {len(points)}")
+        raise WallsimError(
+            path, f"{where}.{kind}: expected at least {needed} points, got {len(points)}"
+        )
     return np.array(points, dtype=np.float64), kind == "polygon"
 
 
@@ -325,13 +367,19 @@ def _image_map(path: Path, spec: ImageMapSpec) -> WorldMap:
 
 def _check_image_spec(path: Path, spec: ImageMapSpec) -> None:
     if spec.origin[2] != 0:
-        raise WallsimError(path, f"origin[2]: a rotated map (yaw {spec.origin[2]}) is not supported, expected 0")
+        raise WallsimError(
+            path, f"origin[2]: a rotated map (yaw {spec.origin[2]}) is not supported, expected 0"
+        )
     if not spec.free_thresh < spec.occupied_thresh:
         raise WallsimError(
-            path, f"free_thresh: expected less than occupied_thresh ({spec.occupied_thresh}), got {spec.free_thresh}"
+            path,
+            f"free_thresh: expected less than occupied_thresh ({spec.occupied_thresh}),"
+            f" got {spec.free_thresh}",
         )
     if spec.mode not in IMAGE_MODES:
-        raise WallsimError(path, f"mode: expected one of {', '.join(IMAGE_MODES)}, got {spec.mode!r}")
+        raise WallsimError(
+            path, f"mode: expected one of {', '.join(IMAGE_MODES)}, got {spec.mode!r}"
+        )
     if spec.name is not None and not spec.name.strip():
         raise WallsimError(path, "name: expected a non-empty string")
 
@@ -353,7 +401,9 @@ def _read_image(path: Path, image: str) -> tuple[np.ndarray, np.ndarray | None]:
 
 def _grey_and_alpha(path: Path, img: Image.Image) -> tuple[np.ndarray, np.ndarray | None]:
     if img.mode not in ("1", "L", "LA", "P", "PA", "RGB", "RGBA"):
-        raise WallsimError(path, f"image: unsupported image mode {img.mode} (use 8-bit grey, RGB or RGBA)")
+        raise WallsimError(
+            path, f"image: unsupported image mode {img.mode} (use 8-bit grey, RGB or RGBA)"
+        )
     has_alpha = img.mode in ("LA", "PA", "RGBA") or "transparency" in img.info
     if not has_alpha:
         return np.asarray(img.convert("L")), None
@@ -361,7 +411,9 @@ def _grey_and_alpha(path: Path, img: Image.Image) -> tuple[np.ndarray, np.ndarra
     return np.asarray(rgba.convert("L")), np.asarray(rgba)[:, :, 3]  # luminance ignores alpha
 
 
-def _classify(grey: np.ndarray, alpha: np.ndarray | None, spec: ImageMapSpec) -> tuple[np.ndarray, np.ndarray]:
+def _classify(
+    grey: np.ndarray, alpha: np.ndarray | None, spec: ImageMapSpec
+) -> tuple[np.ndarray, np.ndarray]:
     """Occupied and free cells, by map_server's rules; the rest is unknown."""
     if spec.mode == "raw":  # the pixel value is the occupancy in percent; 101..255 unknown
         value = grey.astype(np.float64)
@@ -379,7 +431,9 @@ def _classify(grey: np.ndarray, alpha: np.ndarray | None, spec: ImageMapSpec) ->
     return occupied, free
 
 
-def occupancy_segments(occupied: np.ndarray, origin: tuple[float, float], resolution: float) -> np.ndarray:
+def occupancy_segments(
+    occupied: np.ndarray, origin: tuple[float, float], resolution: float
+) -> np.ndarray:
     """The boundary between occupied and other cells as (N, 4) segments in metres.
 
     ``occupied`` is image-ordered (row 0 at the top). Collinear cell edges are merged into
@@ -409,7 +463,9 @@ def _edge_runs(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return level, start, end
 
 
-def _default_spawn(path: Path, occupied: np.ndarray, free: np.ndarray, origin: tuple[float, float], res: float) -> Pose:
+def _default_spawn(
+    path: Path, occupied: np.ndarray, free: np.ndarray, origin: tuple[float, float], res: float
+) -> Pose:
     """The free cell nearest the image centre with SPAWN_CLEARANCE to walls and image edges."""
     candidates = free & ~_near_occupied(occupied, SPAWN_CLEARANCE / res)
     margin = math.ceil(SPAWN_CLEARANCE / res - 0.5)  # cells whose centre is that close to the edge
@@ -418,11 +474,15 @@ def _default_spawn(path: Path, occupied: np.ndarray, free: np.ndarray, origin: t
         candidates[:, :margin] = candidates[:, -margin:] = False
     rows, cols = np.nonzero(candidates)
     if rows.size == 0:
-        raise WallsimError(path, f"spawn: no free cell is {SPAWN_CLEARANCE} m from every wall; add a spawn key")
+        raise WallsimError(
+            path, f"spawn: no free cell is {SPAWN_CLEARANCE} m from every wall; add a spawn key"
+        )
     height, width = occupied.shape
     nearest = np.argmin((rows - (height - 1) / 2) ** 2 + (cols - (width - 1) / 2) ** 2)
     ox, oy = origin
-    return Pose(x=ox + (cols[nearest] + 0.5) * res, y=oy + (height - rows[nearest] - 0.5) * res, theta=0.0)
+    return Pose(
+        x=ox + (cols[nearest] + 0.5) * res, y=oy + (height - rows[nearest] - 0.5) * res, theta=0.0
+    )
 
 
 def _near_occupied(occupied: np.ndarray, radius: float) -> np.ndarray:
@@ -433,12 +493,16 @@ def _near_occupied(occupied: np.ndarray, radius: float) -> np.ndarray:
     columns = np.arange(width)
     reach = math.ceil(radius + 0.5)
     for dy in range(-reach, reach + 1):
-        gap_y = max(abs(dy) - 0.5, 0.0)  # from a cell centre to the nearest point of a cell dy rows away
+        gap_y = max(
+            abs(dy) - 0.5, 0.0
+        )  # from a cell centre to the nearest point of a cell dy rows away
         if gap_y >= radius or abs(dy) >= height:
             continue
         half = math.ceil(math.sqrt(radius**2 - gap_y**2) + 0.5) - 1  # widest dx still closer
         lo, hi = np.clip(columns - half, 0, width), np.clip(columns + half + 1, 0, width)
-        band = (column_sums[:, hi] - column_sums[:, lo]) > 0  # any occupied in columns c-half..c+half
+        band = (
+            column_sums[:, hi] - column_sums[:, lo]
+        ) > 0  # any occupied in columns c-half..c+half
         if dy >= 0:
             near[: height - dy] |= band[dy:]
         else:
@@ -475,19 +539,31 @@ def _world_map(
 def _spawn_pose(path: Path, spawn: PoseSpec | Pose, bounds: tuple, extent: str) -> Pose:
     xmin, ymin, xmax, ymax = bounds
     if not (xmin <= spawn.x <= xmax and ymin <= spawn.y <= ymax):
-        raise WallsimError(path, f"spawn: ({spawn.x}, {spawn.y}) is outside the {extent} {_show(bounds)}")
+        raise WallsimError(
+            path, f"spawn: ({spawn.x}, {spawn.y}) is outside the {extent} {_show(bounds)}"
+        )
     return Pose(x=float(spawn.x), y=float(spawn.y), theta=float(spawn.theta))
 
 
-def _start_region(path: Path, region: RegionSpec | None, bounds: tuple, extent: str) -> Region | None:
+def _start_region(
+    path: Path, region: RegionSpec | None, bounds: tuple, extent: str
+) -> Region | None:
     if region is None:
         return None
     xmin, ymin, xmax, ymax = bounds
-    for axis, (lo, hi), (low_limit, high_limit) in (("x", region.x, (xmin, xmax)), ("y", region.y, (ymin, ymax))):
+    for axis, (lo, hi), (low_limit, high_limit) in (
+        ("x", region.x, (xmin, xmax)),
+        ("y", region.y, (ymin, ymax)),
+    ):
         if not lo < hi:
-            raise WallsimError(path, f"start_region.{axis}: expected [min, max] with min < max, got [{lo}, {hi}]")
+            raise WallsimError(
+                path, f"start_region.{axis}: expected [min, max] with min < max, got [{lo}, {hi}]"
+            )
         if lo < low_limit or hi > high_limit:
-            raise WallsimError(path, f"start_region.{axis}: [{lo}, {hi}] reaches outside the {extent} {_show(bounds)}")
+            raise WallsimError(
+                path,
+                f"start_region.{axis}: [{lo}, {hi}] reaches outside the {extent} {_show(bounds)}",
+            )
     return Region(x=tuple(region.x), y=tuple(region.y))
 
 

@@ -1,4 +1,4 @@
-# Rendered by: wallsim map render maps/d.yaml maps/d_image.yaml --resolution 0.05 --thickness 0.1
+# Rendered by: wallsim map render maps/d.yaml maps/d_image.yaml --resolution 0.05 --thickness 0.1 --image d.pgm
 image: d.pgm
 resolution: 0.05
 origin: [-0.05, -0.05, 0.0]

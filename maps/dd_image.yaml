@@ -1,4 +1,4 @@
-# Rendered by: wallsim map render maps/dd.yaml maps/dd_image.yaml --resolution 0.05 --thickness 0.1
+# Rendered by: wallsim map render maps/dd.yaml maps/dd_image.yaml --resolution 0.05 --thickness 0.1 --image dd.pgm
 image: dd.pgm
 resolution: 0.05
 origin: [-0.05, -0.05, 0.0]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import subprocess
 import sys
 from pathlib import Path
@@ -23,7 +22,13 @@ ROBOT_RADIUS = 0.2
 MIN_LIMIT = 0.375  # the controller's closest allowed distance to a wall
 RESOLUTION, THICKNESS = 0.05, 0.1  # what the shipped images were rendered with
 
-IMAGE_HEADER = "resolution: {res}\norigin: [{ox}, {oy}, 0.0]\nnegate: {negate}\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+IMAGE_HEADER = """\
+resolution: {res}
+origin: [{ox}, {oy}, 0.0]
+negate: {negate}
+occupied_thresh: 0.65
+free_thresh: 0.196
+"""
 
 VALID_VECTOR = """\
 name: t
@@ -37,7 +42,11 @@ walls:
 
 def wallsim(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "common.cli", *args], cwd=cwd, capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "common.cli", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
 
 
@@ -57,7 +66,9 @@ def white(height: int, width: int) -> np.ndarray:
 
 def sorted_segments(segments: np.ndarray) -> list[tuple[float, ...]]:
     """Segments with their ends in a canonical order, for comparing as sets."""
-    canonical = [tuple(s) if tuple(s[:2]) <= tuple(s[2:]) else (*s[2:], *s[:2]) for s in segments.tolist()]
+    canonical = [
+        tuple(s) if tuple(s[:2]) <= tuple(s[2:]) else (*s[2:], *s[:2]) for s in segments.tolist()
+    ]
     return sorted(canonical)
 
 
@@ -84,7 +95,9 @@ def test_shipped_vector_map_loads_with_a_clear_spawn_and_start_region(name):
 def test_d_map_leaves_four_metres_between_the_d_and_the_arena():
     world = load_map(MAPS / "d.yaml")
     arena = shapely.box(*world.bounds).exterior
-    the_d = shapely.MultiLineString([s.reshape(2, 2) for s in world.segments[4:]])  # after the arena's 4
+    the_d = shapely.MultiLineString(
+        [s.reshape(2, 2) for s in world.segments[4:]]
+    )  # after the arena's 4
     assert arena.distance(the_d) >= 4.0
 
 
@@ -103,7 +116,11 @@ def _polygons(path: Path) -> list[list[list[float]]]:
 def test_image_version_has_nearly_the_same_walls(name):
     vector = load_map(MAPS / f"{name}.yaml")
     image = load_map(MAPS / f"{name}_image.yaml")
-    assert (image.name, image.spawn, image.start_region) == (vector.name, vector.spawn, vector.start_region)
+    assert (image.name, image.spawn, image.start_region) == (
+        vector.name,
+        vector.spawn,
+        vector.start_region,
+    )
     assert np.allclose(image.bounds, vector.bounds, atol=THICKNESS)
     distance = shapely.hausdorff_distance(vector.walls, image.walls, densify=0.05)
     assert distance < 2 * RESOLUTION + THICKNESS / 2
@@ -114,9 +131,13 @@ def test_image_edges_are_merged_into_runs(name):
     image = load_map(MAPS / f"{name}_image.yaml")
     occupied = np.asarray(Image.open(MAPS / f"{name}.pgm")) < 128
     padded = np.pad(occupied, 1)
-    pixel_edges = np.count_nonzero(np.diff(padded, axis=0)) + np.count_nonzero(np.diff(padded, axis=1))
+    pixel_edges = np.count_nonzero(np.diff(padded, axis=0)) + np.count_nonzero(
+        np.diff(padded, axis=1)
+    )
     assert len(image.segments) < pixel_edges / 4
-    lengths = np.hypot(image.segments[:, 2] - image.segments[:, 0], image.segments[:, 3] - image.segments[:, 1])
+    lengths = np.hypot(
+        image.segments[:, 2] - image.segments[:, 0], image.segments[:, 3] - image.segments[:, 1]
+    )
     assert lengths.sum() == pytest.approx(pixel_edges * RESOLUTION)  # the same boundary, merged
 
 
@@ -139,7 +160,7 @@ def test_single_pixel_lands_where_the_row_flip_and_origin_say(tmp_path):
     x0, y0 = -1.0 + 5 * 0.5, 2.0 + (10 - 2 - 1) * 0.5  # (1.5, 5.5)
     x1, y1 = x0 + 0.5, y0 + 0.5
     expected = [(x0, y0, x1, y0), (x0, y1, x1, y1), (x0, y0, x0, y1), (x1, y0, x1, y1)]
-    assert sorted_segments(world.segments) == pytest.approx(sorted(expected))
+    assert np.allclose(sorted_segments(world.segments), sorted(expected))
     assert world.bounds == pytest.approx((-1.0, 2.0, 3.0, 7.0))
 
 
@@ -174,7 +195,9 @@ def test_ascii_p2_pgm(tmp_path):
     rows = ["255 255 255 255", "255 0 0 255", "255 255 255 255"]
     (tmp_path / "plain.pgm").write_text("P2\n# a comment\n4 3\n255\n" + "\n".join(rows) + "\n")
     yaml_path = tmp_path / "plain.yaml"
-    yaml_path.write_text("image: plain.pgm\n" + IMAGE_HEADER.format(res=1.0, ox=0.0, oy=0.0, negate=0))
+    yaml_path.write_text(
+        "image: plain.pgm\n" + IMAGE_HEADER.format(res=1.0, ox=0.0, oy=0.0, negate=0)
+    )
     world = load_map(yaml_path)
     assert len(world.segments) == 4
     assert world.walls.bounds == pytest.approx((1.0, 1.0, 3.0, 2.0))
@@ -238,8 +261,12 @@ def _vector(old: str, new: str) -> dict[str, str | bytes]:
     return {"bad.yaml": VALID_VECTOR.replace(old, new)}
 
 
-def _image(extra: str = "", header: str | None = None, image: bytes | None = None) -> dict[str, str | bytes]:
-    files: dict[str, str | bytes] = {"bad.pgm": b"P5\n2 2\n255\n\x00\xff\xff\xff" if image is None else image}
+def _image(
+    extra: str = "", header: str | None = None, image: bytes | None = None
+) -> dict[str, str | bytes]:
+    files: dict[str, str | bytes] = {
+        "bad.pgm": b"P5\n2 2\n255\n\x00\xff\xff\xff" if image is None else image
+    }
     header = (header or IMAGE_HEADER).format(res=0.1, ox=0, oy=0, negate=0)
     files["bad.yaml"] = f"image: bad.pgm\n{header}{extra}"
     return files
@@ -250,31 +277,91 @@ BAD_FILES = {
     "bad YAML": ({"bad.yaml": "name: [t\narena: {"}, "invalid YAML"),
     "top level not a mapping": ({"bad.yaml": "- 1\n- 2\n"}, "top level, got a list of 2"),
     "empty file": ({"bad.yaml": ""}, "top level, got an empty file"),
-    "missing field": (_vector("spawn: {x: 5, y: 5, theta: 0}\n", ""), "spawn: missing required field"),
-    "wrongly typed field": (_vector("xmin: 0", "xmin: abc"), "arena.xmin: expected a number, got 'abc'"),
-    "unknown field": (_vector("- polyline:", "- points:"), "walls[1].points: unknown field"),
+    "missing field": (
+        _vector("spawn: {x: 5, y: 5, theta: 0}\n", ""),
+        "spawn: missing required field",
+    ),
+    "wrongly typed field": (
+        _vector("xmin: 0", "xmin: abc"),
+        "arena.xmin: expected a number, got 'abc'",
+    ),
+    "unknown field": (
+        _vector("- polyline:", "- points:"),
+        "walls[1].points: unknown field (known fields: polygon, polyline, arc)",
+    ),
     "both kinds in one wall": (
-        _vector("- polyline: [[6, 6], [7, 7], [8, 6]]", "- {polygon: [[6, 6], [7, 7], [8, 6]], polyline: [[1, 1], [2, 2]]}"),
+        _vector(
+            "- polyline: [[6, 6], [7, 7], [8, 6]]",
+            "- {polygon: [[6, 6], [7, 7], [8, 6]], polyline: [[1, 1], [2, 2]]}",
+        ),
         "walls[1]: expected exactly one of polygon, polyline or arc, got polygon and polyline",
     ),
-    "neither kind in a wall": (_vector("- polyline: [[6, 6], [7, 7], [8, 6]]", "- {}"), "walls[1]: expected exactly one"),
-    "polygon of 2 points": (_vector("[[1, 1], [2, 1], [2, 2]]", "[[1, 1], [2, 1]]"), "walls[0].polygon: expected at least 3 points, got 2"),
-    "polyline of 1 point": (_vector("[[6, 6], [7, 7], [8, 6]]", "[[6, 6]]"), "walls[1].polyline: expected at least 2 points, got 1"),
-    "point of 3 numbers": (_vector("[2, 1]", "[2, 1, 0]"), "walls[0].polygon[1]: expected a list of length 2, got 3"),
-    "non-finite number": (_vector("x: 5,", "x: .inf,"), "spawn.x: expected a finite number, got inf"),
-    "NaN in a wall": (_vector("[7, 7]", "[7, .nan]"), "walls[1].polyline[1][1]: expected a finite number, got nan"),
-    "arena xmin >= xmax": (_vector("xmax: 10", "xmax: 0"), "arena: expected xmin < xmax, got xmin=0.0 xmax=0.0"),
-    "spawn outside the arena": (_vector("x: 5,", "x: 50,"), "spawn: (50.0, 5.0) is outside the arena"),
+    "neither kind in a wall": (
+        _vector("- polyline: [[6, 6], [7, 7], [8, 6]]", "- {}"),
+        "walls[1]: expected exactly one",
+    ),
+    "polygon of 2 points": (
+        _vector("[[1, 1], [2, 1], [2, 2]]", "[[1, 1], [2, 1]]"),
+        "walls[0].polygon: expected at least 3 points, got 2",
+    ),
+    "polyline of 1 point": (
+        _vector("[[6, 6], [7, 7], [8, 6]]", "[[6, 6]]"),
+        "walls[1].polyline: expected at least 2 points, got 1",
+    ),
+    "point of 3 numbers": (
+        _vector("[2, 1]", "[2, 1, 0]"),
+        "walls[0].polygon[1]: expected a list of length 2, got 3",
+    ),
+    "non-finite number": (
+        _vector("x: 5,", "x: .inf,"),
+        "spawn.x: expected a finite number, got inf",
+    ),
+    "NaN in a wall": (
+        _vector("[7, 7]", "[7, .nan]"),
+        "walls[1].polyline[1][1]: expected a finite number, got nan",
+    ),
+    "arena xmin >= xmax": (
+        _vector("xmax: 10", "xmax: 0"),
+        "arena: expected xmin < xmax, got xmin=0.0 xmax=0.0",
+    ),
+    "spawn outside the arena": (
+        _vector("x: 5,", "x: 50,"),
+        "spawn: (50.0, 5.0) is outside the arena",
+    ),
     "image file missing": ({"bad.yaml": _image()["bad.yaml"]}, "image: file not found"),
     "image corrupt": (_image(image=b"P5\nthis is not an image"), "image: cannot read"),
-    "resolution not a number": (_image(header=IMAGE_HEADER.replace("{res}", "abc")), "resolution: expected a positive number, got 'abc'"),
-    "resolution negative": (_image(header=IMAGE_HEADER.replace("{res}", "-0.05")), "resolution: expected a positive number, got -0.05"),
-    "resolution missing": (_image(header=IMAGE_HEADER.replace("resolution: {res}\n", "")), "resolution: missing required field"),
-    "threshold above 1": (_image(header=IMAGE_HEADER.replace("0.65", "1.5")), "occupied_thresh: expected a number from 0 to 1, got 1.5"),
-    "thresholds crossed": (_image(header=IMAGE_HEADER.replace("0.196", "0.7")), "free_thresh: expected less than occupied_thresh"),
-    "negate not 0 or 1": (_image(header=IMAGE_HEADER.replace("{negate}", "2")), "negate: expected 0 or 1, got 2"),
-    "rotated origin": (_image(header=IMAGE_HEADER.replace("0.0]", "0.5]")), "origin[2]: a rotated map"),
-    "unknown mode": (_image(extra="mode: fancy\n"), "mode: expected one of trinary, scale, raw, got 'fancy'"),
+    "resolution not a number": (
+        _image(header=IMAGE_HEADER.replace("{res}", "abc")),
+        "resolution: expected a positive number, got 'abc'",
+    ),
+    "resolution negative": (
+        _image(header=IMAGE_HEADER.replace("{res}", "-0.05")),
+        "resolution: expected a positive number, got -0.05",
+    ),
+    "resolution missing": (
+        _image(header=IMAGE_HEADER.replace("resolution: {res}\n", "")),
+        "resolution: missing required field",
+    ),
+    "threshold above 1": (
+        _image(header=IMAGE_HEADER.replace("0.65", "1.5")),
+        "occupied_thresh: expected a number from 0 to 1, got 1.5",
+    ),
+    "thresholds crossed": (
+        _image(header=IMAGE_HEADER.replace("0.196", "0.7")),
+        "free_thresh: expected less than occupied_thresh",
+    ),
+    "negate not 0 or 1": (
+        _image(header=IMAGE_HEADER.replace("{negate}", "2")),
+        "negate: expected 0 or 1, got 2",
+    ),
+    "rotated origin": (
+        _image(header=IMAGE_HEADER.replace("0.0]", "0.5]")),
+        "origin[2]: a rotated map",
+    ),
+    "unknown mode": (
+        _image(extra="mode: fancy\n"),
+        "mode: expected one of trinary, scale, raw, got 'fancy'",
+    ),
 }
 
 
@@ -310,7 +397,9 @@ def test_check_json_prints_one_object():
     assert set(summary) == {"name", "bounds", "segments"}
     assert summary["name"] == "dd"
     assert len(summary["bounds"]) == 4 and all(isinstance(v, float) for v in summary["bounds"])
-    assert isinstance(summary["segments"], int) and summary["segments"] == len(load_map(MAPS / "dd.yaml").segments)
+    assert isinstance(summary["segments"], int) and summary["segments"] == len(
+        load_map(MAPS / "dd.yaml").segments
+    )
 
 
 def test_check_prints_a_summary():
@@ -321,11 +410,17 @@ def test_check_prints_a_summary():
 
 def test_render_writes_a_map_server_map(tmp_path):
     out = tmp_path / "small.yaml"
-    result = wallsim("map", "render", "maps/d_small.yaml", str(out), "--resolution", "0.1", "--thickness", "0.2")
+    result = wallsim(
+        "map", "render", "maps/d_small.yaml", str(out), "--resolution", "0.1", "--thickness", "0.2"
+    )
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "small.pgm").read_bytes().startswith(b"P5\n")
     vector, image = load_map(MAPS / "d_small.yaml"), load_map(out)
-    assert (image.name, image.spawn, image.start_region) == (vector.name, vector.spawn, vector.start_region)
+    assert (image.name, image.spawn, image.start_region) == (
+        vector.name,
+        vector.spawn,
+        vector.start_region,
+    )
     assert shapely.hausdorff_distance(vector.walls, image.walls, densify=0.05) < 2 * 0.1 + 0.2 / 2
 
 

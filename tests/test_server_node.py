@@ -1,0 +1,170 @@
+"""The server over real Zenoh: a client in this process, the server in another."""
+
+from __future__ import annotations
+
+import math
+
+import msgpack
+import pytest
+
+from common import keys
+from common.messages import (Collision, DeleteRequest, Error, MapInfo, MoveRequest, Odometry,
+                             Pose, Range, RobotDescription, SensorDescription, Spawned,
+                             SpawnRequest, Twist, decode, encode)
+from support import Inbox, query, running_server, status
+
+P = keys.DEFAULT_PREFIX
+
+# d.yaml: arena [0, 12] x [0, 14]; the left band between the arena wall (x = 0) and the D.
+FRONT_SONAR = RobotDescription(
+    name="pointer", radius=0.2,
+    sensors=[SensorDescription(name="front", pose=Pose(0.2, 0.0, 0.0))])
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    with running_server(tmp_path_factory.mktemp("server"), "d.yaml",
+                        "--cmd-timeout", "0.5") as running:
+        yield running
+
+
+def spawn(session, **fields):
+    answer = query(session, keys.spawn_key(P), SpawnRequest(**fields))
+    assert answer is not None
+    return answer
+
+
+def spawned(session, **fields) -> Spawned:
+    kind, data = spawn(session, **fields)
+    assert kind == "ok", decode(data, Error).error
+    return decode(data, Spawned)
+
+
+def drive(session, robot_id, linear, angular=0.0):
+    session.put(keys.cmd_vel_key(P, robot_id), encode(Twist(linear, angular)))
+
+
+def test_map_queryable_serves_the_loaded_map(server):
+    _, _, session = server
+    kind, data = query(session, keys.map_key(P))
+    world_map = decode(data, MapInfo)
+    assert kind == "ok" and world_map.name == "d"
+    assert world_map.bounds == (0.0, 0.0, 12.0, 14.0)
+    assert len(world_map.segments) > 4 and all(len(s) == 4 for s in world_map.segments)
+
+
+def test_drive_into_a_wall_odometry_sonar_and_collision(server):
+    _, _, session = server
+    robot = spawned(session, id="pointer", description=FRONT_SONAR, pose=Pose(1.0, 7.0, math.pi))
+    assert robot.id == "pointer" and robot.pose.x == pytest.approx(1.0)
+    odom = Inbox(session, keys.odom_key(P, "pointer"), Odometry)
+    sonar = Inbox(session, keys.sonar_key(P, "pointer", "front"), Range)
+    bumps = Inbox(session, keys.collision_key(P, "pointer"), Collision)
+    ranges = []
+    collision = None
+    while collision is None:  # face the arena wall at x = 0 and drive into it
+        drive(session, "pointer", 0.3)
+        _, reading = sonar.next()
+        ranges.append(reading.range)
+        assert reading.frame_id == "pointer/front" and reading.max_range == 3.0
+        if not bumps.queue.empty():
+            _, collision = bumps.next()
+    _, rest = odom.until(lambda o: o.stamp > collision.stamp)
+    # stopped at its last free pose: the footprint (r = 0.2) touches but never crosses x = 0
+    assert 0.2 <= rest.x <= 0.2 + 0.3 / 50 + 1e-6 and rest.linear == 0.0
+    assert collision.count == 1 and collision.x == pytest.approx(rest.x, abs=1e-6)
+    finite = [r for r in ranges if math.isfinite(r)]
+    assert finite[0] == pytest.approx(0.8, abs=0.05)  # the sensor sits 0.2 m ahead of x = 1.0
+    assert all(b <= a + 1e-9 for a, b in zip(finite, finite[1:])), "readings shrink"
+    assert finite[-1] < 0.4
+    assert ranges[-1] == -math.inf  # closer than min_range: REP-117
+    drive(session, "pointer", 0.0)
+    assert query(session, keys.delete_key(P), DeleteRequest("pointer"))[0] == "ok"
+
+
+def test_stale_command_stops_the_robot(server):
+    _, _, session = server
+    robot = spawned(session, pose=Pose(2.0, 3.0, math.pi / 2))
+    odom = Inbox(session, keys.odom_key(P, robot.id), Odometry)
+    drive(session, robot.id, 0.2)
+    _, moving = odom.until(lambda o: o.linear > 0.1)
+    _, stopped = odom.until(lambda o: o.linear == 0.0)
+    assert stopped.stamp - moving.stamp <= 0.5 + 0.15  # the timeout, plus one odom period
+    _, later = odom.until(lambda o: o.stamp > stopped.stamp + 0.5)
+    assert (later.x, later.y) == (stopped.x, stopped.y)
+    query(session, keys.delete_key(P), DeleteRequest(robot.id))
+
+
+def test_names_come_from_a_counter_that_is_never_reused(server):
+    _, _, session = server
+    first = spawned(session)
+    assert query(session, keys.delete_key(P), DeleteRequest(first.id))[0] == "ok"
+    second = spawned(session)
+    assert first.id.startswith("robot") and second.id.startswith("robot")
+    assert int(second.id[5:]) > int(first.id[5:])
+    assert first.id not in status(session).robots and second.id in status(session).robots
+    query(session, keys.delete_key(P), DeleteRequest(second.id))
+
+
+@pytest.mark.parametrize("request_fields, reason", [
+    ({"id": "bad/id"}, "invalid robot id"),
+    ({"id": "spawn"}, "invalid robot id"),
+    ({"pose": Pose(0.0, 0.0, 0.0)}, "collides"),
+    ({"description": RobotDescription(sensors=[
+        SensorDescription(name="s", pose=Pose(0, 0, 0), min_range=3.0, max_range=1.0)])},
+     "min_range"),
+])
+def test_spawn_errors_say_why(server, request_fields, reason):
+    _, _, session = server
+    kind, data = spawn(session, **request_fields)
+    assert kind == "err" and reason in decode(data, Error).error
+
+
+def test_duplicate_unknown_and_colliding_requests_are_refused(server):
+    _, _, session = server
+    spawned(session, id="dup")
+    kind, data = spawn(session, id="dup")
+    assert kind == "err" and "duplicate" in decode(data, Error).error
+    kind, data = query(session, keys.move_key(P), MoveRequest("dup", Pose(0.0, 0.0, 0.0)))
+    assert kind == "err" and "collides" in decode(data, Error).error
+    kind, data = query(session, keys.move_key(P), MoveRequest("dup", Pose(2.0, 2.0, 1.0)))
+    assert kind == "ok" and decode(data, Spawned).pose.theta == pytest.approx(1.0)
+    kind, data = query(session, keys.move_key(P), MoveRequest("ghost", Pose(2.0, 2.0, 0.0)))
+    assert kind == "err" and "unknown" in decode(data, Error).error
+    kind, data = query(session, keys.delete_key(P), DeleteRequest("ghost"))
+    assert kind == "err" and "unknown" in decode(data, Error).error
+    query(session, keys.delete_key(P), DeleteRequest("dup"))
+
+
+def test_malformed_payloads_are_counted_and_a_good_robot_keeps_working(server):
+    _, child, session = server
+    victim = spawned(session, id="victim", pose=Pose(2.0, 2.0, math.pi / 2))
+    good = spawned(session, id="good", pose=Pose(3.0, 2.0, math.pi / 2))
+    before = status(session).rejected
+    hostile = [b"", b"\xff\x00garbage", msgpack.packb({"linear": "fast", "angular": 0}),
+               msgpack.packb([1, 2, 3]), msgpack.packb({"linear": 1.0})]
+    non_finite = [encode(Twist(math.nan, 0.0)), encode(Twist(0.0, math.inf))]
+    for _ in range(20):
+        for payload in hostile + non_finite:
+            session.put(keys.cmd_vel_key(P, victim.id), payload)
+        session.put(keys.cmd_vel_key(P, "nobody"), encode(Twist(0.1, 0.0)))
+    kind, _ = query(session, keys.spawn_key(P), b"\x93not a request")
+    assert kind == "err"
+    kind, _ = query(session, keys.delete_key(P), msgpack.packb({"id": 7}))
+    assert kind == "err"
+    odom = Inbox(session, keys.odom_key(P, good.id), Odometry)
+    drive(session, good.id, 0.3)
+    _, moved = odom.until(lambda o: o.y > 2.05)
+    assert moved.linear == pytest.approx(0.3)
+    after = status(session).rejected
+    assert after.get("malformed", 0) - before.get("malformed", 0) == 20 * len(hostile)
+    assert after.get("non_finite", 0) - before.get("non_finite", 0) == 20 * len(non_finite)
+    assert after.get("unknown_robot", 0) - before.get("unknown_robot", 0) == 20
+    assert after.get("bad_query", 0) - before.get("bad_query", 0) == 2
+    assert status(session).robots.count("victim") == 1
+    assert child.poll() is None  # the server is still running
+    victim_pose = decode(query(session, keys.move_key(P), MoveRequest(
+        "victim", Pose(2.0, 2.0, math.pi / 2)))[1], Spawned).pose
+    assert victim_pose.x == pytest.approx(2.0)
+    for robot_id in ("victim", "good"):
+        query(session, keys.delete_key(P), DeleteRequest(robot_id))
