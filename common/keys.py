@@ -15,7 +15,7 @@ RESERVED_IDS = frozenset({"spawn", "delete", "move"})
 
 
 def valid_robot_id(robot_id: str) -> bool:
-    return bool(_ID_PATTERN.match(robot_id)) and robot_id not in RESERVED_IDS
+    return bool(_ID_PATTERN.fullmatch(robot_id)) and robot_id not in RESERVED_IDS
 
 
 def map_key(prefix: str) -> str:

@@ -6,9 +6,12 @@ subsumes every layer below it. A proposal may also change the controller's state
 tracking a sonar, or give the wall up); that state is explicit in ``ControllerState``.
 
 Layers, highest priority first:
-    too_close (a), close (b), band (c), far (d), too_far (e), out_of_range (f)
+    too_close (a), close (b), band (c), far (d)
         -- following: only the tracked sonar's reading matters;
-    lost        -- following, but out of range for longer than ``lost_after``: search again;
+    lost        -- following, but too far or out of range for ``lost_after`` on end: the
+                   wall is lost (or the robot is circling without reaching it): search again;
+    too_far (e), out_of_range (f)
+        -- following, as (a)-(d);
     found_wall  -- searching, and a sonar returned something: track it;
     search      -- searching: drive straight, speeding up towards the fast velocity.
 
@@ -59,11 +62,13 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     """Velocities and thresholds; defaults documented in robot/params/wall_follower.yaml."""
 
     fast_linear: float = 0.4      # m/s, band (c), out of range (f), and the search's goal
-    low_linear: float = 0.2       # m/s, close (b) and far (d)
-    angular: float = 0.6          # rad/s, the magnitude of every turn
+    low_linear: float = 0.3       # m/s, close (b) and far (d)
+    angular: float = 0.6          # rad/s, turns in too_close (a), close (b) and too_far (e)
+    far_angular: float | None = 0.1     # rad/s, the turn in far (d); None: ``angular``
+    corner_angular: float | None = 0.3  # rad/s, the turn out of range (f); None: ``angular``
     search_start_linear: float = 0.1  # m/s, the search's first velocity
     search_acceleration: float = 0.1  # m/s^2, how fast the search speeds up
-    lost_after: float = 12.0      # s out of range before the wall is given up (searching)
+    lost_after: float = 12.0      # s too far / out of range before the wall is given up
     # thresholds as fractions of the tracked sonar's max range R (the paper's R/8 ... 7R/8)
     min_limit: float = 1 / 8
     min_range: float = 2 / 8
@@ -126,8 +131,8 @@ class ControllerState:
     linear: float = 0.0          # the last command
     angular: float = 0.0
     time: float | None = None    # time of the last step
-    out_of_range_since: float | None = None
-    wall_found_at: float | None = None
+    astray_since: float | None = None  # since when the reading is too_far or out_of_range
+    wall_found_at: float | None = None  # the first time a wall was found (kept after losses)
     tracking_losses: int = 0
 
 
@@ -183,12 +188,15 @@ class ZoneBehaviour(Behaviour):
         if percept.tracked_zone is not self.zone:
             return None
         linear, turn = self.action()
-        return Proposal(self.name, Command(linear, turn * self.params.angular
+        return Proposal(self.name, Command(linear, turn * self.turn_rate()
                                            * percept.towards_wall))
 
     def action(self) -> tuple[float, int]:
         """(linear velocity, turn: +1 towards the wall, -1 away, 0 straight)."""
         raise NotImplementedError
+
+    def turn_rate(self) -> float:
+        return self.params.angular
 
 
 class TooClose(ZoneBehaviour):
@@ -220,6 +228,9 @@ class Far(ZoneBehaviour):
     def action(self):
         return self.params.low_linear, 1
 
+    def turn_rate(self) -> float:
+        return _or(self.params.far_angular, self.params.angular)
+
 
 class TooFar(ZoneBehaviour):
     name, zone = "too_far", Zone.TOO_FAR  # (e) linear velocity zero, turn towards the wall
@@ -235,15 +246,29 @@ class OutOfRange(ZoneBehaviour):
     def action(self):
         return self.params.fast_linear, 1
 
+    def turn_rate(self) -> float:
+        return _or(self.params.corner_angular, self.params.angular)
+
+
+def _or(value: float | None, default: float) -> float:
+    return default if value is None else value
+
+
+ASTRAY = (Zone.TOO_FAR, Zone.OUT_OF_RANGE)
+
 
 class Lost(Behaviour):
-    """Out of range for longer than ``lost_after``: the wall is gone, search again."""
+    """Too far or out of range for ``lost_after`` on end: the wall is gone, search again.
+
+    Too far counts as well as out of range: a robot that swings between the two is circling
+    beside a wall it never reaches, and the paper's answer to that is a new search.
+    """
 
     name = "lost"
 
     def propose(self, percept: Percept) -> Proposal | None:
-        since = percept.state.out_of_range_since
-        if percept.tracked_zone is not Zone.OUT_OF_RANGE or since is None:
+        since = percept.state.astray_since
+        if percept.tracked_zone not in ASTRAY or since is None:
             return None
         if percept.time - since < self.params.lost_after:
             return None
@@ -280,13 +305,14 @@ class Search(Behaviour):
         if percept.state.mode is not Mode.SEARCHING:
             return None
         p = self.params
-        previous = percept.state.linear if percept.state.behaviour == self.name else 0.0
+        # the ramp carries on from the last search command (or from Lost's slow restart)
+        previous = percept.state.linear if percept.state.behaviour in ("search", "lost") else 0.0
         linear = max(p.search_start_linear, previous + p.search_acceleration * percept.dt)
         return Proposal(self.name, Command(min(p.fast_linear, linear), 0.0))
 
 
 LAYERS: tuple[type[Behaviour], ...] = (  # highest priority first
-    TooClose, Close, Band, Far, TooFar, Lost, OutOfRange, FoundWall, Search)
+    TooClose, Close, Band, Far, Lost, TooFar, OutOfRange, FoundWall, Search)
 
 
 def arbitrate(proposals: Sequence[Proposal | None]) -> Proposal:
@@ -332,11 +358,11 @@ class WallFollower:
             state.tracking_losses += 1
         zone = Percept(percept.time, percept.dt, percept.readings, state, self.sonars,
                        self.thresholds).tracked_zone
-        if zone is Zone.OUT_OF_RANGE:
-            if state.out_of_range_since is None:
-                state.out_of_range_since = percept.time
+        if zone in ASTRAY:
+            if state.astray_since is None:
+                state.astray_since = percept.time
         else:
-            state.out_of_range_since = None
+            state.astray_since = None
         state.zone = zone
         state.behaviour = winner.behaviour
         state.linear, state.angular = winner.command.linear, winner.command.angular

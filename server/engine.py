@@ -63,7 +63,8 @@ class Placement:
 
 def wrap_angle(theta):
     """Wrap to [-pi, pi)."""
-    return (np.asarray(theta) + math.pi) % (2 * math.pi) - math.pi
+    wrapped = (np.asarray(theta, dtype=float) + math.pi) % (2 * math.pi) - math.pi
+    return np.where(wrapped >= math.pi, wrapped - 2 * math.pi, wrapped)  # rounding can give +pi
 
 
 def integrate_arc(x, y, theta, linear, angular, dt):
@@ -247,7 +248,7 @@ class World:
         return result
 
     def sense_all(self) -> list[SonarReading]:
-        """Read every sonar now, without touching its schedule (for tests and tools)."""
+        """Every sonar's noise-free reading now; schedules and generators are untouched."""
         return self._sense(np.ones(len(self._s_robot), bool), advance=False)
 
     def _tick(self, result: StepResult) -> None:
@@ -274,11 +275,11 @@ class World:
                 velocity[row, 0] *= 1.0 + rng.normal(0.0, noise.linear)
                 velocity[row, 1] *= 1.0 + rng.normal(0.0, noise.angular)
         x, y, theta = integrate_arc(*self._pose.T, velocity[:, 0], velocity[:, 1], self.tick_dt)
-        new_xy = np.column_stack([x, y])
-        moving = np.hypot(new_xy[:, 0] - self._pose[:, 0], new_xy[:, 1] - self._pose[:, 1]) > 0
+        step = np.hypot(x - self._pose[:, 0], y - self._pose[:, 1])
+        moving = step > 0
         free = np.ones(len(self._ids), bool)
         if moving.any():
-            free[moving] = self._free(new_xy[moving], self._radius[moving])
+            free[moving] = self._path_free(moving, velocity, step)
         self._distance[free] += np.hypot(x - self._pose[:, 0], y - self._pose[:, 1])[free]
         self._pose[free] = np.column_stack([x, y, theta])[free]
         self._vel = np.where(free[:, None], velocity, 0.0)
@@ -306,8 +307,10 @@ class World:
         self._s_max = np.array([s.max_range for _, s in sensors], float)
         self._s_noise = np.array([s.noise_std for _, s in sensors], float)
         self._s_period = np.array([1.0 / s.rate for _, s in sensors], float)
-        # schedule and sequence survive a rebuild; a new sensor reads on the next tick
-        self._s_next = np.array([old.get(k, (self.sim_time, 0))[0] for k in self._s_key], float)
+        # schedule and sequence survive a rebuild; a new sensor reads on the next tick, then
+        # every period after that
+        first = self.sim_time + self.tick_dt
+        self._s_next = np.array([old.get(k, (first, 0))[0] for k in self._s_key], float)
         self._s_seq = np.array([old.get(k, (0, 0))[1] for k in self._s_key], int)
         offsets = [ray_offsets(s) for _, s in sensors]
         self._r_sensor = np.repeat(np.arange(len(sensors)), [len(o) for o in offsets]).astype(int)
@@ -331,7 +334,7 @@ class World:
         readings = []
         for s in sensor_ids:
             value = nearest[s]
-            if self._s_noise[s] > 0 and math.isfinite(value):
+            if advance and self._s_noise[s] > 0 and math.isfinite(value):
                 rng = self._noise_rngs[self._s_robot[s]]
                 value = value + rng.normal(0.0, self._s_noise[s])
             if value > self._s_max[s]:
@@ -346,8 +349,7 @@ class World:
                     self._s_next[s] = now + self._s_period[s]
             robot_id, _ = self._s_key[s]
             readings.append(SonarReading(robot_id, self._s_list[s], seq, now, float(value)))
-        if advance:
-            return readings
+        return readings
 
     # ------------------------------------------------------------------ geometry
     def _free(self, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:
@@ -357,6 +359,19 @@ class World:
                   & (xy[:, 1] - radius >= ymin) & (xy[:, 1] + radius <= ymax))
         clear = point_segment_distance(xy, self._segments) > radius
         return inside & clear
+
+    def _path_free(self, rows: np.ndarray, velocity: np.ndarray, step: np.ndarray) -> np.ndarray:
+        """Footprints clear along the tick's arc: checked every half radius, so that a fast
+        robot cannot jump through a wall between two ticks."""
+        radius = self._radius[rows]
+        pieces = max(1, int(np.ceil(np.max(step[rows] / (0.5 * radius)))))
+        pose = self._pose[rows]
+        free = np.ones(len(pose), bool)
+        for k in range(1, pieces + 1):
+            x, y, _ = integrate_arc(pose[:, 0], pose[:, 1], pose[:, 2], velocity[rows, 0],
+                                    velocity[rows, 1], self.tick_dt * k / pieces)
+            free &= self._free(np.column_stack([x, y]), radius)
+        return free
 
     def _check_free(self, pose: Pose, radius: float) -> None:
         if not all(map(math.isfinite, (pose.x, pose.y, pose.theta))):

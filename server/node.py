@@ -133,10 +133,10 @@ class ServerNode:
             self._on_liveliness(sample)
         while (sample := self._commands.try_recv()) is not None:
             self._on_command(sample)
-        for queryable, handler in self._queryables.values():
+        for key, (queryable, handler) in self._queryables.items():
             while (query := queryable.try_recv()) is not None:
                 with query:
-                    handler(query)
+                    handler(query, key)
 
     # ------------------------------------------------------------------ publishing
     def publish(self, result: StepResult) -> None:
@@ -188,37 +188,39 @@ class ServerNode:
         if sample.kind == zenoh.SampleKind.DELETE and robot_id in self.world:
             self._remove(robot_id, "its liveliness token is gone")
 
-    def _on_map(self, query: zenoh.Query) -> None:
-        query.reply(query.key_expr, self._map_reply)
+    # Replies go out on the queryable's own key, so that a wildcard query gets one distinct
+    # reply per queryable; requests that change the world must name their key exactly.
+    def _on_map(self, query: zenoh.Query, key: str) -> None:
+        query.reply(key, self._map_reply)
 
-    def _on_status(self, query: zenoh.Query) -> None:
+    def _on_status(self, query: zenoh.Query, key: str) -> None:
         status = ServerStatus(self.world.map.name, self.world.robot_ids, self.world.sim_time,
                               self.options.realtime_factor, dict(self.rejected.counts))
-        query.reply(query.key_expr, encode(status))
+        query.reply(key, encode(status))
 
-    def _on_spawn(self, query: zenoh.Query) -> None:
-        request = self._decode_query(query, SpawnRequest, empty_ok=True)
+    def _on_spawn(self, query: zenoh.Query, key: str) -> None:
+        request = self._decode_query(query, key, SpawnRequest, empty_ok=True)
         if request is None:
             return
         try:
             robot_id = self._spawn(request)
-        except (PlacementError, WallsimError, ValueError) as exc:
+        except (PlacementError, WallsimError, ValueError, zenoh.ZError) as exc:
             self._refuse(query, "spawn", str(exc))
             return
-        query.reply(query.key_expr, encode(Spawned(robot_id, self.world.pose(robot_id))))
+        query.reply(key, encode(Spawned(robot_id, self.world.pose(robot_id))))
 
-    def _on_delete(self, query: zenoh.Query) -> None:
-        request = self._decode_query(query, DeleteRequest)
+    def _on_delete(self, query: zenoh.Query, key: str) -> None:
+        request = self._decode_query(query, key, DeleteRequest)
         if request is None:
             return
         if request.id not in self.world:
             self._refuse(query, "delete", f"unknown robot id {request.id!r}")
             return
         self._remove(request.id, "deleted on request")
-        query.reply(query.key_expr, encode(DeleteRequest(request.id)))
+        query.reply(key, encode(DeleteRequest(request.id)))
 
-    def _on_move(self, query: zenoh.Query) -> None:
-        request = self._decode_query(query, MoveRequest)
+    def _on_move(self, query: zenoh.Query, key: str) -> None:
+        request = self._decode_query(query, key, MoveRequest)
         if request is None:
             return
         try:
@@ -228,10 +230,14 @@ class ServerNode:
             return
         pose = self.world.pose(request.id)
         log.info("moved %s to (%.3f, %.3f, %.3f)", request.id, pose.x, pose.y, pose.theta)
-        query.reply(query.key_expr, encode(Spawned(request.id, pose)))
+        query.reply(key, encode(Spawned(request.id, pose)))
 
     # ------------------------------------------------------------------ helpers
-    def _decode_query(self, query: zenoh.Query, kind: type, empty_ok: bool = False):
+    def _decode_query(self, query: zenoh.Query, key: str, kind: type, empty_ok: bool = False):
+        if str(query.key_expr) != key:
+            self._refuse(query, "bad_query", f"{query.key_expr}: name {key} exactly, "
+                         "without wildcards")
+            return None
         payload = query.payload
         data = payload.to_bytes() if payload is not None else b""
         if not data and empty_ok:
@@ -256,15 +262,25 @@ class ServerNode:
             validate_description(description, "description")
         region = request.region
         if region is not None and not is_finite(*region.x, *region.y):
-            raise ValueError("region must be finite")
-        placement = self.world.spawn(robot_id, description, pose=request.pose, region=region,
-                                     seed=request.seed)
+            raise ValueError("region: limits must be finite")
+        if request.seed is not None and not 0 <= request.seed < 2**63:
+            raise ValueError(f"seed: expected an integer in [0, 2^63), got {request.seed}")
+        if robot_id in self.world:
+            raise ValueError(f"duplicate robot id {robot_id!r}")
         p = self.prefix
-        self._links[robot_id] = RobotLink(
+        link = RobotLink(  # declared first: a body never exists without its publishers
             sonars={s.name: self.session.declare_publisher(keys.sonar_key(p, robot_id, s.name))
                     for s in description.sensors},
             odom=self.session.declare_publisher(keys.odom_key(p, robot_id)),
             collision=self.session.declare_publisher(keys.collision_key(p, robot_id)))
+        try:
+            placement = self.world.spawn(robot_id, description, pose=request.pose,
+                                         region=region, seed=request.seed)
+        except Exception:
+            for publisher in (*link.sonars.values(), link.odom, link.collision):
+                publisher.undeclare()
+            raise
+        self._links[robot_id] = link
         pose = placement.pose
         how = (f", default pose after {placement.tries} tries" if placement.fallback else "")
         log.info("spawned %s at (%.3f, %.3f, %.3f)%s", robot_id, pose.x, pose.y, pose.theta, how)

@@ -47,8 +47,9 @@ INF, NAN = math.inf, math.nan
 EPS = 1e-6
 
 # Distinctive values, so a command using the wrong parameter (or a hard-coded default) shows.
-PARAMS = ControllerParams(fast_linear=0.9, low_linear=0.3, angular=0.7,
-                          search_start_linear=0.05, search_acceleration=0.2, lost_after=5.0)
+PARAMS = ControllerParams(fast_linear=0.9, low_linear=0.3, angular=0.7, far_angular=0.15,
+                          corner_angular=0.45, search_start_linear=0.05,
+                          search_acceleration=0.2, lost_after=5.0)
 LEFT = Sonar("left", +1, 3.0)
 RIGHT = Sonar("right", -1, 3.0)
 SIDE = {"left": +1, "right": -1}  # "towards the wall": +angular on the left, -angular on the right
@@ -105,25 +106,27 @@ def test_thresholds_scale_with_the_tracked_sonars_range():
 
 # --------------------------------------------------------------------------- behaviours a-f
 
-# zone, a reading in it (R = 3), expected (linear param or 0, turn: +1 towards, -1 away, 0)
+# zone, a reading in it (R = 3), expected (linear param or 0, turn: +1 towards, -1 away, 0,
+# the angular velocity's parameter)
 BEHAVIOURS = [
-    ("too_close", 0.2, "zero", -1),      # a) stop, keep turning away
-    ("close", 0.5, "low_linear", -1),    # b) low linear, turn away
-    ("band", 1.0, "fast_linear", 0),     # c) fast linear, straight
-    ("far", 2.0, "low_linear", +1),      # d) low linear, turn towards
-    ("too_far", 2.8, "zero", +1),        # e) stop, turn towards
-    ("out_of_range", INF, "fast_linear", +1),  # f) fast linear, turn towards
+    ("too_close", 0.2, "zero", -1, "angular"),      # a) stop, keep turning away
+    ("close", 0.5, "low_linear", -1, "angular"),    # b) low linear, turn away
+    ("band", 1.0, "fast_linear", 0, "angular"),     # c) fast linear, straight
+    ("far", 2.0, "low_linear", +1, "far_angular"),  # d) low linear, turn towards (gently)
+    ("too_far", 2.8, "zero", +1, "angular"),        # e) stop, turn towards
+    ("out_of_range", INF, "fast_linear", +1, "corner_angular"),  # f) fast, swing towards
 ]
 
 
 @pytest.mark.parametrize("sonar", ["left", "right"])
-@pytest.mark.parametrize("zone, reading, linear, turn", BEHAVIOURS,
+@pytest.mark.parametrize("zone, reading, linear, turn, angular", BEHAVIOURS,
                          ids=[b[0] for b in BEHAVIOURS])
-def test_following_behaviour_gives_the_documented_command(sonar, zone, reading, linear, turn):
+def test_following_behaviour_gives_the_documented_command(sonar, zone, reading, linear, turn,
+                                                          angular):
     wf = following(sonar)
     command = wf.step(0.1, {sonar: reading, OTHER[sonar]: None})
     expected_linear = 0.0 if linear == "zero" else getattr(PARAMS, linear)
-    expected_angular = turn * SIDE[sonar] * PARAMS.angular
+    expected_angular = turn * SIDE[sonar] * getattr(PARAMS, angular)
     assert command.linear == pytest.approx(expected_linear)
     assert command.angular == pytest.approx(expected_angular)
     if turn:  # the sign says the direction: left towards = +, right towards = -
@@ -323,10 +326,11 @@ def test_zone_layers_abstain_when_searching():
 
 
 def test_layer_order():
-    assert LAYERS == (TooClose, Close, Band, Far, TooFar, Lost, OutOfRange, FoundWall, Search)
+    assert LAYERS == (TooClose, Close, Band, Far, Lost, TooFar, OutOfRange, FoundWall, Search)
     zones = [TooClose, Close, Band, Far, TooFar]
     i = LAYERS.index
-    assert max(map(i, zones)) < i(Lost) < i(OutOfRange) < i(FoundWall) < i(Search)
+    assert i(TooClose) < i(Close) < i(Band) < i(Far) < i(Lost) < i(TooFar) < i(OutOfRange)
+    assert i(OutOfRange) < i(FoundWall) < i(Search)
     assert [layer.zone for layer in (*zones, OutOfRange)] == list(Zone)
 
 
@@ -340,7 +344,7 @@ def test_lost_after_being_out_of_range_for_lost_after(sonar, missing):
     t0 = 2.0
     for t in (t0, t0 + 1.0, t0 + 4.0, t0 + 5.0 - EPS):
         command = wf.step(t, {sonar: missing, OTHER[sonar]: 1.0})
-        assert command == Command(PARAMS.fast_linear, SIDE[sonar] * PARAMS.angular)
+        assert command == Command(PARAMS.fast_linear, SIDE[sonar] * PARAMS.corner_angular)
         assert wf.state.behaviour == "out_of_range" and wf.state.mode is Mode.FOLLOWING
         assert wf.state.tracked == sonar and wf.state.tracking_losses == 0
     command = wf.step(t0 + 5.0, {sonar: missing, OTHER[sonar]: 1.0})
@@ -368,6 +372,25 @@ def test_out_of_range_timer_restarts_when_the_wall_comes_back():
     assert wf.state.behaviour == "lost" and wf.state.mode is Mode.SEARCHING
 
 
+def test_circling_between_too_far_and_out_of_range_is_lost_too():
+    wf = following("left")  # lost_after = 5 s
+    wf.step(1.0, {"left": 1.0})
+    for t, reading in ((2.0, 2.8), (3.0, INF), (4.0, 2.9), (6.9, INF)):
+        wf.step(t, {"left": reading})
+        assert wf.state.behaviour in ("too_far", "out_of_range")
+    wf.step(7.0, {"left": 2.8})  # astray since t = 2.0, never back in reach of the wall
+    assert wf.state.behaviour == "lost" and wf.state.mode is Mode.SEARCHING
+
+
+def test_far_readings_reset_the_astray_timer():
+    wf = following("left")
+    wf.step(1.0, {"left": INF})
+    wf.step(5.5, {"left": 2.0})  # far: within reach again
+    wf.step(6.5, {"left": INF})
+    wf.step(10.0, {"left": INF})
+    assert wf.state.behaviour == "out_of_range" and wf.state.mode is Mode.FOLLOWING
+
+
 def _lose_the_wall(params: ControllerParams = PARAMS) -> WallFollower:
     wf = following("left", params)
     wf.step(1.0, {"left": INF})
@@ -391,11 +414,6 @@ def test_search_restarts_slowly_after_the_wall_is_lost():
     assert got[-1] == pytest.approx(PARAMS.fast_linear)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "Search ramps from 0 (floored at search_start_linear) when the previous behaviour was "
-    "not 'search', ignoring that Lost already commanded search_start_linear: after Lost "
-    "(linear 0.05) a search step 0.5 s later gives max(0.05, 0 + 0.2*0.5) = 0.1, neither "
-    "search_start_linear (0.05) nor search_start_linear + search_acceleration*dt (0.15)"))
 def test_search_ramp_after_lost_continues_from_search_start_linear():
     wf = _lose_the_wall()  # search_start_linear 0.05, search_acceleration 0.2
     t = 1.0 + PARAMS.lost_after

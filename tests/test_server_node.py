@@ -168,3 +168,20 @@ def test_malformed_payloads_are_counted_and_a_good_robot_keeps_working(server):
     assert victim_pose.x == pytest.approx(2.0)
     for robot_id in ("victim", "good"):
         query(session, keys.delete_key(P), DeleteRequest(robot_id))
+
+
+def test_a_wildcard_query_changes_nothing(server):
+    _, _, session = server
+    before = status(session).robots
+    replies = {}
+    for reply in session.get(f"{P}/**", timeout=5.0):
+        result = reply.ok if reply.ok is not None else reply.err
+        replies[str(reply.ok.key_expr) if reply.ok is not None else f"err{len(replies)}"] = result
+    assert keys.map_key(P) in replies and keys.status_key(P) in replies
+    assert status(session).robots == before  # no robot was spawned, moved or deleted
+
+
+def test_an_id_with_a_trailing_newline_is_refused(server):
+    _, _, session = server
+    kind, data = spawn(session, id="nl\n")
+    assert kind == "err" and "invalid robot id" in decode(data, Error).error
