@@ -1,13 +1,14 @@
 """Which sonar mounting serves the paper's wall follower best? (robot/README.md)
 
 Runs the engine and the controller in one process (no Zenoh) for each mounting angle of the
-two sonars (degrees forward of straight left / right... measured from the heading), on each
-D map, over several seeds, and prints per map: collisions, the fraction of time after the
+two sonars (measured from the heading: 90 looks straight to the side), on each D map, over
+several seeds, and prints per map: collisions, the fraction of time after the
 wall was found with the true distance to the nearest wall within [R/8, 7R/8] ("geometry"),
 the same for the tracked sonar's reading ("reading"), the distance travelled as a fraction
 of what the fast velocity allows ("speed"), and tracking losses. Medians / minima over seeds.
 
     .venv/bin/python benchmarks/sonar_mounting.py --angles 90 60 45 30 --seeds 12
+    .venv/bin/python benchmarks/sonar_mounting.py --angles 45 --param far_angular=null
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 
 import msgspec
 import numpy as np
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -76,8 +78,11 @@ def main() -> None:
     parser.add_argument("--maps", nargs="+", default=["d", "dd"])
     parser.add_argument("--seeds", type=int, default=12)
     parser.add_argument("--duration", type=float, default=150.0)
+    parser.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a controller parameter (YAML value), repeatable")
     args = parser.parse_args()
-    params = load_params()
+    overrides = {k: yaml.safe_load(v) for k, v in (p.split("=", 1) for p in args.param)}
+    params = msgspec.structs.replace(load_params(), **overrides)
     print("| mount | map | collisions | geometry median / min | reading median / min "
           "| speed | losses |")
     print("|---|---|---|---|---|---|---|")
