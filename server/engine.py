@@ -117,6 +117,11 @@ class World:
         self._blocked = np.zeros(0, bool)
         self._collisions = np.zeros(0, int)
         self._distance = np.zeros(0)
+        self._applied = np.zeros((0, 2))     # the velocity being integrated (cmd, or noisy cmd)
+        self._anchor = np.zeros((0, 3))      # the pose where the applied velocity began...
+        self._anchor_tick = np.zeros(0, int)  # ...and its tick
+        self._clearance = np.zeros(0)        # lower bound of free travel before any wall
+        self._noisy = np.zeros(0, bool)
         self._rebuild_sensor_tables()
 
     # ------------------------------------------------------------------ queries
@@ -203,6 +208,13 @@ class World:
         self._blocked = np.append(self._blocked, False)
         self._collisions = np.append(self._collisions, 0)
         self._distance = np.append(self._distance, 0.0)
+        self._applied = np.vstack([self._applied, [0.0, 0.0]])
+        self._anchor = np.vstack([self._anchor, [p.x, p.y, p.theta]])
+        self._anchor_tick = np.append(self._anchor_tick, self._ticks)
+        self._clearance = np.append(self._clearance, self._clearance_at(
+            np.array([[p.x, p.y]]), np.array([description.radius]))[0])
+        self._noisy = np.append(self._noisy, bool(description.noise.linear
+                                                  or description.noise.angular))
         self._rebuild_sensor_tables()
         return placement
 
@@ -211,7 +223,8 @@ class World:
         keep = np.arange(len(self._ids)) != row
         del self._ids[row], self._descriptions[row], self._noise_rngs[row]
         self._index = {rid: i for i, rid in enumerate(self._ids)}
-        for name in ("_pose", "_cmd", "_vel", "_cmd_time", "_blocked", "_collisions", "_distance"):
+        for name in ("_pose", "_cmd", "_vel", "_cmd_time", "_blocked", "_collisions", "_distance",
+                     "_applied", "_anchor", "_anchor_tick", "_clearance", "_noisy"):
             setattr(self, name, getattr(self, name)[keep])
         self._rebuild_sensor_tables()
 
@@ -222,6 +235,9 @@ class World:
         self._pose[row] = (pose.x, pose.y, float(wrap_angle(pose.theta)))
         self._vel[row] = 0.0
         self._blocked[row] = False
+        self._clearance[row] = self._clearance_at(self._pose[row:row + 1, :2],
+                                                  self._radius[row:row + 1])[0]
+        self._re_anchor(self._mask(row))
 
     def command(self, robot_id: str, linear: float, angular: float) -> None:
         """Set the velocity command, clamped to the description's limits."""
@@ -232,18 +248,28 @@ class World:
         self._cmd[row] = (min(max(linear, -limits.linear), limits.linear),
                           min(max(angular, -limits.angular), limits.angular))
         self._cmd_time[row] = self.sim_time
+        self._re_anchor(self._mask(row))
+
+    def _mask(self, row: int) -> np.ndarray:
+        mask = np.zeros(len(self._ids), bool)
+        mask[row] = True
+        return mask
 
     # ------------------------------------------------------------------ stepping
     def step(self, dt: float) -> StepResult:
         """Advance by dt seconds of simulated time, in whole physics ticks.
 
-        A dt that is not a multiple of the tick is carried over to the next call.
+        A dt that is not a multiple of the tick is carried over to the next call. Ticks are
+        advanced in batches between events (a sensor falling due, a command going stale),
+        and a robot's pose is always integrated from the pose where its current command
+        began: one ``step(0.1)`` and five ``step(0.02)`` give bit-identical results.
         """
         result = StepResult(self.sim_time)
         self._pending += dt
-        while self._pending >= self.tick_dt - _EPS:
-            self._pending -= self.tick_dt
-            self._tick(result)
+        ticks = int(self._pending / self.tick_dt + 1e-6)
+        self._pending = max(0.0, self._pending - ticks * self.tick_dt)
+        while ticks > 0:
+            ticks -= self._advance(min(ticks, self._ticks_to_next_event()), result)
         result.sim_time = self.sim_time
         return result
 
@@ -251,44 +277,132 @@ class World:
         """Every sonar's noise-free reading now; schedules and generators are untouched."""
         return self._sense(np.ones(len(self._s_robot), bool), advance=False)
 
-    def _tick(self, result: StepResult) -> None:
-        self._ticks += 1
-        now = self.sim_time
+    def _ticks_to_next_event(self) -> int:
+        """Ticks until (and including) the next one at which a sensor falls due."""
+        if len(self._s_next) == 0:
+            return 1_000_000
+        due_tick = int(np.ceil(np.min(self._s_next) / self.tick_dt - 1e-6))
+        return max(1, due_tick - self._ticks)
+
+    def _advance(self, batch: int, result: StepResult) -> int:
+        """Advance at most ``batch`` ticks (fewer if a command goes stale first); sensors are
+        read at the last one if they fall due. Returns the ticks advanced."""
         if len(self._ids):
-            self._apply_cmd_timeout(now)
-            self._move_bodies(now, result)
+            batch = self._apply_cmd_timeout(batch)
+            if self._noisy.any():
+                batch = 1
+                self._apply_noise()
+            self._move_bodies(batch, result)
+        else:
+            self._ticks += batch
+        now = self.sim_time
         due = self._s_next <= now + _EPS
         if due.any():
             result.readings.extend(self._sense(due, advance=True))
+        return batch
 
-    def _apply_cmd_timeout(self, now: float) -> None:
-        if self.cmd_timeout is not None:
-            stale = now - self._cmd_time > self.cmd_timeout + _EPS
+    def _apply_cmd_timeout(self, batch: int) -> int:
+        """Zero the commands stale at the next tick; cut the batch before the next stale one."""
+        if self.cmd_timeout is None:
+            return batch
+        next_time = (self._ticks + 1) * self.tick_dt
+        stale = (next_time - self._cmd_time > self.cmd_timeout + _EPS) & self._cmd.any(axis=1)
+        if stale.any():
             self._cmd[stale] = 0.0
+            self._re_anchor(stale)
+        live = self._cmd.any(axis=1)
+        if live.any():
+            stale_time = self._cmd_time[live] + self.cmd_timeout + _EPS
+            first_stale_tick = int(np.min(np.floor(stale_time / self.tick_dt))) + 1
+            batch = max(1, min(batch, first_stale_tick - self._ticks - 1))
+        return batch
 
-    def _move_bodies(self, now: float, result: StepResult) -> None:
-        velocity = self._cmd.copy()
-        for row, description in enumerate(self._descriptions):
-            noise = description.noise
-            if noise.linear or noise.angular:
-                rng = self._noise_rngs[row]
-                velocity[row, 0] *= 1.0 + rng.normal(0.0, noise.linear)
-                velocity[row, 1] *= 1.0 + rng.normal(0.0, noise.angular)
-        x, y, theta = integrate_arc(*self._pose.T, velocity[:, 0], velocity[:, 1], self.tick_dt)
-        step = np.hypot(x - self._pose[:, 0], y - self._pose[:, 1])
-        moving = step > 0
-        free = np.ones(len(self._ids), bool)
-        if moving.any():
-            free[moving] = self._path_free(moving, velocity, step)
-        self._distance[free] += np.hypot(x - self._pose[:, 0], y - self._pose[:, 1])[free]
-        self._pose[free] = np.column_stack([x, y, theta])[free]
-        self._vel = np.where(free[:, None], velocity, 0.0)
-        for row in np.flatnonzero(~free & ~self._blocked):  # a new bump, not a held push
-            self._collisions[row] += 1
-            px, py, _ = self._pose[row]
-            result.collisions.append(CollisionEvent(self._ids[row], now, float(px), float(py),
-                                                    int(self._collisions[row])))
-        self._blocked = ~free
+    def _apply_noise(self) -> None:
+        """Kinematic noise: a fresh draw every tick, so noisy robots re-anchor every tick."""
+        for row in np.flatnonzero(self._noisy):
+            noise = self._descriptions[row].noise
+            rng = self._noise_rngs[row]
+            self._applied[row, 0] = self._cmd[row, 0] * (1.0 + rng.normal(0.0, noise.linear))
+            self._applied[row, 1] = self._cmd[row, 1] * (1.0 + rng.normal(0.0, noise.angular))
+        self._re_anchor(self._noisy, keep_applied=True)
+
+    def _re_anchor(self, rows: np.ndarray, keep_applied: bool = False) -> None:
+        """Integrate these robots from their current pose from now on."""
+        self._anchor[rows] = self._pose[rows]
+        self._anchor_tick[rows] = self._ticks
+        if not keep_applied:
+            self._applied[rows] = self._cmd[rows]
+
+    def _poses_at(self, rows: np.ndarray, ticks: np.ndarray) -> np.ndarray:
+        """Poses of ``rows`` at absolute (fractional) tick numbers, shape (rows, len(ticks), 3)."""
+        anchor = self._anchor[rows]
+        elapsed = (ticks[None, :] - self._anchor_tick[rows, None]) * self.tick_dt
+        v = self._applied[rows, 0:1]
+        w = self._applied[rows, 1:2]
+        x, y, theta = integrate_arc(anchor[:, 0:1], anchor[:, 1:2], anchor[:, 2:3], v, w,
+                                    elapsed)
+        return np.stack([x, y, theta], axis=-1)
+
+    def _move_bodies(self, batch: int, result: StepResult) -> None:
+        start = self._ticks
+        end_tick = start + batch
+        speed = np.abs(self._applied[:, 0])
+        moving = (speed > 0) | (self._applied[:, 1] != 0)
+        path = speed * batch * self.tick_dt
+        # far from every wall for the whole batch: no geometry needed (conservative advance)
+        safe = moving & (self._clearance > path + 1e-9)
+        if safe.any():
+            rows = np.flatnonzero(safe)
+            self._pose[rows] = self._poses_at(rows, np.array([end_tick], float))[:, 0]
+            self._clearance[rows] -= path[rows]
+            self._distance[rows] += path[rows]
+            self._blocked[rows] = False
+        near = moving & ~safe
+        if near.any():
+            self._move_near_walls(np.flatnonzero(near), start, batch, result)
+        self._ticks = end_tick
+        self._vel = np.where(self._blocked[:, None], 0.0, self._applied)
+        still = ~moving
+        self._blocked[still] = False
+        self._anchor_tick[still] = end_tick
+        self._anchor[still] = self._pose[still]
+
+    def _move_near_walls(self, rows: np.ndarray, start: int, batch: int,
+                         result: StepResult) -> None:
+        """Check every tick of the batch (every half radius for fast robots) against walls."""
+        radius = self._radius[rows]
+        step = np.abs(self._applied[rows, 0]) * self.tick_dt
+        pieces = max(1, int(np.ceil(np.max(step / (0.5 * radius)))))
+        ticks = start + np.arange(1, batch * pieces + 1) / pieces  # sub-tick sample times
+        poses = self._poses_at(rows, ticks)  # (R, S, 3)
+        samples = poses.shape[1]
+        xy = poses[:, :, :2].reshape(-1, 2)
+        clear = point_segment_distance(xy, self._segments).reshape(len(rows), samples)
+        free = self._inside(xy, np.repeat(radius, samples)).reshape(len(rows), samples)
+        free &= clear > radius[:, None]
+        for i, row in enumerate(rows):
+            blocked_at = np.flatnonzero(~free[i])
+            if len(blocked_at) == 0:
+                self._pose[row] = poses[i, -1]
+                self._clearance[row] = min(clear[i, -1] - radius[i], self._edge_room(
+                    poses[i, -1], radius[i]))
+                self._distance[row] += step[i] * batch
+                self._blocked[row] = False
+                continue
+            first = int(blocked_at[0]) // pieces  # the tick (0-based in the batch) that failed
+            if first > 0:  # moved freely up to the tick before
+                self._pose[row] = poses[i, first * pieces - 1]
+                self._distance[row] += step[i] * first
+            if first > 0 or not self._blocked[row]:  # a new bump, not a held push
+                self._collisions[row] += 1
+                px, py, _ = self._pose[row]
+                result.collisions.append(CollisionEvent(
+                    self._ids[row], (start + first + 1) * self.tick_dt, float(px), float(py),
+                    int(self._collisions[row])))
+            self._blocked[row] = True
+            self._clearance[row] = 0.0
+            self._anchor[row] = self._pose[row]
+            self._anchor_tick[row] = start + batch
 
     # ------------------------------------------------------------------ sensing
     def _rebuild_sensor_tables(self) -> None:
@@ -352,26 +466,29 @@ class World:
         return readings
 
     # ------------------------------------------------------------------ geometry
+    def _inside(self, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:
+        xmin, ymin, xmax, ymax = self.map.bounds
+        return ((xy[:, 0] - radius >= xmin) & (xy[:, 0] + radius <= xmax)
+                & (xy[:, 1] - radius >= ymin) & (xy[:, 1] + radius <= ymax))
+
     def _free(self, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:
         """Footprints clear of every wall and inside the arena bounds."""
-        xmin, ymin, xmax, ymax = self.map.bounds
-        inside = ((xy[:, 0] - radius >= xmin) & (xy[:, 0] + radius <= xmax)
-                  & (xy[:, 1] - radius >= ymin) & (xy[:, 1] + radius <= ymax))
         clear = point_segment_distance(xy, self._segments) > radius
-        return inside & clear
+        return self._inside(xy, radius) & clear
 
-    def _path_free(self, rows: np.ndarray, velocity: np.ndarray, step: np.ndarray) -> np.ndarray:
-        """Footprints clear along the tick's arc: checked every half radius, so that a fast
-        robot cannot jump through a wall between two ticks."""
-        radius = self._radius[rows]
-        pieces = max(1, int(np.ceil(np.max(step[rows] / (0.5 * radius)))))
-        pose = self._pose[rows]
-        free = np.ones(len(pose), bool)
-        for k in range(1, pieces + 1):
-            x, y, _ = integrate_arc(pose[:, 0], pose[:, 1], pose[:, 2], velocity[rows, 0],
-                                    velocity[rows, 1], self.tick_dt * k / pieces)
-            free &= self._free(np.column_stack([x, y]), radius)
-        return free
+    def _edge_room(self, pose: np.ndarray, radius: float) -> float:
+        xmin, ymin, xmax, ymax = self.map.bounds
+        x, y = pose[0], pose[1]
+        return min(x - xmin, xmax - x, y - ymin, ymax - y) - radius
+
+    def _clearance_at(self, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:
+        """A lower bound of how far each footprint can move before touching a wall or the
+        arena's edge (0 if it touches already)."""
+        xmin, ymin, xmax, ymax = self.map.bounds
+        edge = np.minimum.reduce([xy[:, 0] - xmin, xmax - xy[:, 0], xy[:, 1] - ymin,
+                                  ymax - xy[:, 1]])
+        wall = point_segment_distance(xy, self._segments)
+        return np.maximum(0.0, np.minimum(edge, wall) - radius)
 
     def _check_free(self, pose: Pose, radius: float) -> None:
         if not all(map(math.isfinite, (pose.x, pose.y, pose.theta))):
