@@ -17,6 +17,7 @@ COMMANDS = {
     "server": ("server.node", "run the simulator server (owns the world)"),
     "robot": ("robot.node", "run one robot client (the paper's wall follower)"),
     "demo": ("common.demo", "start a server and N robots, watch them, summarise"),
+    "eval": ("common.eval_cli", "measure the wall follower over many random starts"),
     "map": ("common.map_tools", "inspect and convert maps"),
 }
 

@@ -30,6 +30,10 @@ def status_key(prefix: str) -> str:
     return f"{prefix}/server/status"
 
 
+def reset_key(prefix: str) -> str:
+    return f"{prefix}/server/reset"
+
+
 def spawn_key(prefix: str) -> str:
     return f"{prefix}/robots/spawn"
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -41,6 +41,31 @@ class WorldMap:
     spawn: Pose  # the default spawn pose
     start_region: Region | None  # the default start region, if the map names one
     source: str  # the path it was loaded from
+    # Which wall each segment belongs to (int, shape (N,), read-only) and the walls' names
+    # (index = wall id). Left out, wall_ids is worked out by connected_walls and the names
+    # default to "wall0", "wall1", ... (see maps/README.md, "Wall identities").
+    wall_ids: np.ndarray = field(default=None)  # type: ignore[assignment]
+    wall_names: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        count = len(self.segments)
+        if self.wall_ids is None:
+            ids = connected_walls(self.segments)
+        else:
+            ids = np.array(self.wall_ids, dtype=np.intp).reshape(-1)
+            if ids.shape != (count,):
+                raise ValueError(f"wall_ids: expected {count} ids, one a segment, got {ids.size}")
+            if count and ids.min() < 0:
+                raise ValueError("wall_ids: expected ids >= 0")
+        walls = int(ids.max()) + 1 if count else 0
+        names = tuple(self.wall_names) or tuple(f"wall{i}" for i in range(walls))
+        if len(names) < walls:
+            raise ValueError(f"wall_names: expected at least {walls} names, got {len(names)}")
+        if len(set(names)) != len(names):
+            raise ValueError(f"wall_names: expected distinct names, got {names}")
+        ids.setflags(write=False)
+        object.__setattr__(self, "wall_ids", ids)
+        object.__setattr__(self, "wall_names", names)
 
 
 # --- file formats ------------------------------------------------------------------------
@@ -295,8 +320,14 @@ def _vector_map(path: Path, spec: VectorMapSpec) -> WorldMap:
         raise WallsimError(path, "name: expected a non-empty string")
     bounds = _arena_bounds(path, spec.arena)
     chains = [_arena_chain(bounds)] + [_wall_chain(path, i, w) for i, w in enumerate(spec.walls)]
-    segments = np.vstack([_chain_segments(points, closed) for points, closed in chains])
-    return _world_map(path, spec.name, bounds, segments, spec.spawn, spec.start_region, "arena")
+    pieces = [_chain_segments(points, closed) for points, closed in chains]
+    segments = np.vstack(pieces)
+    # The arena is wall 0, walls[i] is wall i + 1: one wall per entry, in file order.
+    ids = np.repeat(np.arange(len(pieces)), [len(p) for p in pieces])
+    names = ("arena",) + tuple(f"wall{i}" for i in range(len(spec.walls)))
+    return _world_map(
+        path, spec.name, bounds, segments, spec.spawn, spec.start_region, "arena", (ids, names)
+    )
 
 
 def _arena_bounds(path: Path, arena: ArenaSpec) -> tuple[float, float, float, float]:
@@ -359,10 +390,13 @@ def _image_map(path: Path, spec: ImageMapSpec) -> WorldMap:
     ox, oy, _ = spec.origin
     res = spec.resolution
     bounds = (ox, oy, ox + width * res, oy + height * res)
-    segments = occupancy_segments(occupied, (ox, oy), res)
+    segments, cells = _occupancy_segments(occupied, (ox, oy), res)
+    ids = _number_walls(segments, _occupied_blobs(occupied)[cells])
     spawn = spec.spawn or _default_spawn(path, occupied, free, (ox, oy), res)
     name = spec.name if spec.name is not None else path.stem
-    return _world_map(path, name, bounds, segments, spawn, spec.start_region, "image extent")
+    return _world_map(
+        path, name, bounds, segments, spawn, spec.start_region, "image extent", (ids, ())
+    )
 
 
 def _check_image_spec(path: Path, spec: ImageMapSpec) -> None:
@@ -439,14 +473,58 @@ def occupancy_segments(
     ``occupied`` is image-ordered (row 0 at the top). Collinear cell edges are merged into
     maximal runs; outside the image counts as not occupied.
     """
+    return _occupancy_segments(occupied, origin, resolution)[0]
+
+
+def _occupancy_segments(
+    occupied: np.ndarray, origin: tuple[float, float], resolution: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """occupancy_segments, plus for each segment the flat index into ``occupied`` (image
+    order) of an occupied cell it bounds (the one beside its first cell edge)."""
+    height, width = occupied.shape
     grid = np.ascontiguousarray(occupied[::-1], dtype=bool)  # grid[j, i]: row j from the bottom
     ox, oy = origin
     level, start, end = _edge_runs(grid)  # horizontal edges at y = level
     horizontal = np.column_stack([start, level, end, level])
+    below = level - 1  # the edge at level j lies between rows j - 1 and j
+    row = np.where((below >= 0) & grid[np.maximum(below, 0), start], below, level)
+    horizontal_cells = (height - 1 - row) * width + start
     level, start, end = _edge_runs(grid.T)  # vertical edges at x = level
     vertical = np.column_stack([level, start, level, end])
+    left = level - 1
+    column = np.where((left >= 0) & grid[start, np.maximum(left, 0)], left, level)
+    vertical_cells = (height - 1 - start) * width + column
     cells = np.vstack([horizontal, vertical]).astype(np.float64)
-    return cells * resolution + np.array([ox, oy, ox, oy])
+    segments = cells * resolution + np.array([ox, oy, ox, oy])
+    return segments, np.concatenate([horizontal_cells, vertical_cells]).astype(np.intp)
+
+
+def _occupied_blobs(occupied: np.ndarray) -> np.ndarray:
+    """A label for every cell (flat, image order): occupied cells that touch, sideways or
+    diagonally (8-connectivity), share one; other cells are -1.
+
+    A thick wall drawn in an image is one blob of cells whose boundary is two or more closed
+    outlines (outside and inside of a ring); labelling the blobs makes it one wall.
+    """
+    height, width = occupied.shape
+    flat = occupied.reshape(-1)
+    number = np.full(flat.size, -1, dtype=np.intp)
+    number[flat] = np.arange(np.count_nonzero(flat))
+    grid = number.reshape(height, width)
+    pairs = [
+        (grid[:, :-1], grid[:, 1:]),  # right
+        (grid[:-1, :], grid[1:, :]),  # down
+        (grid[:-1, :-1], grid[1:, 1:]),  # down-right
+        (grid[:-1, 1:], grid[1:, :-1]),  # down-left
+    ]
+    u, v = [], []
+    for a, b in pairs:
+        both = (a >= 0) & (b >= 0)
+        u.append(a[both])
+        v.append(b[both])
+    labels = np.full(flat.size, -1, dtype=np.intp)
+    labels[flat] = _components(int(number.max()) + 1, np.concatenate(u), np.concatenate(v))
+    return labels
 
 
 def _edge_runs(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -510,6 +588,78 @@ def _near_occupied(occupied: np.ndarray, radius: float) -> np.ndarray:
     return near
 
 
+# --- wall identities ---------------------------------------------------------------------
+
+
+def connected_walls(segments: np.ndarray, tolerance: float = 1e-6) -> np.ndarray:
+    """A wall id for each segment: segments that share an endpoint (within ``tolerance``
+    metres, by rounding the endpoints to that grid) are one wall, and so are chains of them.
+
+    Only shared endpoints join: a segment ending in the middle of another stays separate.
+    Walls are numbered as by _number_walls (the largest bounding box first). Union-find
+    over the endpoints, vectorised: tens of thousands of segments take milliseconds.
+    """
+    segments = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+    if len(segments) == 0:
+        return np.zeros(0, dtype=np.intp)
+    keys = np.round(segments.reshape(-1, 2) / tolerance).astype(np.int64)
+    order = np.lexsort((keys[:, 1], keys[:, 0]))
+    fresh = np.ones(len(keys), dtype=bool)
+    fresh[1:] = np.any(keys[order][1:] != keys[order][:-1], axis=1)
+    node = np.empty(len(keys), dtype=np.intp)
+    node[order] = np.cumsum(fresh) - 1  # the same id for the same rounded point
+    labels = _components(int(node.max()) + 1, node[0::2], node[1::2])
+    return _number_walls(segments, labels[node[0::2]])
+
+
+def _components(count: int, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The connected components of ``count`` nodes joined by the edges u[k]-v[k]: each
+    node's label is the smallest node in its component.
+
+    Hook and compress: every tree's root (its smallest node) hooks onto the smallest root it
+    has an edge to, then paths are halved until every node points at its root.
+    """
+    parent = np.arange(count, dtype=np.intp)
+    u = np.asarray(u, dtype=np.intp)
+    v = np.asarray(v, dtype=np.intp)
+    while True:
+        ru, rv = parent[u], parent[v]
+        apart = ru != rv
+        if not apart.any():
+            return parent
+        u, v, ru, rv = u[apart], v[apart], ru[apart], rv[apart]  # joined edges stay joined
+        np.minimum.at(parent, np.maximum(ru, rv), np.minimum(ru, rv))
+        while True:
+            grand = parent[parent]
+            if np.array_equal(grand, parent):
+                break
+            parent = grand
+
+
+def _number_walls(segments: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """Renumber arbitrary per-segment labels 0, 1, ...: the wall with the largest bounding
+    box first (so an enclosing frame comes before what it encloses), ties by the larger
+    width + height, then the lower xmin, ymin, then the earlier first segment."""
+    if len(labels) == 0:
+        return np.zeros(0, dtype=np.intp)
+    _, label = np.unique(labels, return_inverse=True)
+    count = int(label.max()) + 1
+    xs, ys = segments[:, [0, 2]], segments[:, [1, 3]]
+    xmin, ymin = np.full(count, np.inf), np.full(count, np.inf)
+    xmax, ymax = np.full(count, -np.inf), np.full(count, -np.inf)
+    first = np.full(count, len(labels), dtype=np.intp)
+    np.minimum.at(xmin, label, xs.min(axis=1))
+    np.minimum.at(ymin, label, ys.min(axis=1))
+    np.maximum.at(xmax, label, xs.max(axis=1))
+    np.maximum.at(ymax, label, ys.max(axis=1))
+    np.minimum.at(first, label, np.arange(len(labels)))
+    width, height = xmax - xmin, ymax - ymin
+    order = np.lexsort((first, ymin, xmin, -(width + height), -(width * height)))
+    rank = np.empty(count, dtype=np.intp)
+    rank[order] = np.arange(count)
+    return rank[label]
+
+
 # --- both kinds --------------------------------------------------------------------------
 
 
@@ -521,7 +671,9 @@ def _world_map(
     spawn: PoseSpec | Pose,
     region: RegionSpec | None,
     extent: str,
+    identities: tuple[np.ndarray, tuple[str, ...]],
 ) -> WorldMap:
+    """``identities``: the wall id of each segment and the walls' names (() for wall0, ...)."""
     segments = np.ascontiguousarray(segments, dtype=np.float64).reshape(-1, 4)
     segments.setflags(write=False)
     walls = shapely.multilinestrings(shapely.linestrings(segments.reshape(-1, 2, 2)))
@@ -533,6 +685,8 @@ def _world_map(
         spawn=_spawn_pose(path, spawn, bounds, extent),
         start_region=_start_region(path, region, bounds, extent),
         source=str(path),
+        wall_ids=identities[0],
+        wall_names=identities[1],
     )
 
 

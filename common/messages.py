@@ -92,6 +92,13 @@ class SpawnRequest(Struct):
 class Spawned(Struct):
     id: str
     pose: Pose
+    stamp: float | None = None  # simulated time of the spawn (or move)
+
+
+class ResetRequest(Struct):
+    """Start the world again at simulated time 0 (only when no robot is in it)."""
+
+    seed: int | None = None  # None: keep the server's seed
 
 
 class DeleteRequest(Struct):

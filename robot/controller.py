@@ -390,10 +390,22 @@ def load_params(path: str | Path | None = None) -> ControllerParams:
     return params
 
 
+STALE_PERIODS = 3.0  # a reading older than this many sensor periods counts as missing
+
+
+def fresh_readings(latest: Mapping[str, tuple[float, float]], now: float,
+                   periods: Mapping[str, float]) -> dict[str, float | None]:
+    """The controller's input from the latest (stamp, range) of each sonar: a reading older
+    than three sensor periods is passed as None (missing), as a silent sonar would be."""
+    return {name: (value if now - stamp <= STALE_PERIODS * periods.get(name, 0.1) + 1e-9
+                   else None)
+            for name, (stamp, value) in latest.items()}
+
+
 def sonars_of(description) -> list[Sonar]:
     """The controller's view of a RobotDescription's sonars."""
     return [Sonar.from_mount(s.name, s.pose.theta, s.max_range) for s in description.sensors]
 
 
-__all__ = ["WallFollower", "ControllerParams", "ControllerState", "Command", "Sonar", "Zone",
+__all__ = ["fresh_readings", "WallFollower", "ControllerParams", "ControllerState", "Command", "Sonar", "Zone",
            "Mode", "Thresholds", "load_params", "sonars_of", "arbitrate", "LAYERS"]

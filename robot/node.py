@@ -25,13 +25,12 @@ from common.logs import RateLimitedLog, setup_logging
 from common.messages import (Error, Range, Region, RobotDescription, RobotState, Spawned,
                              SpawnRequest, Twist, DeleteRequest, decode, encode)
 from common.zconfig import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
-from robot.controller import WallFollower, load_params, sonars_of
+from robot.controller import WallFollower, fresh_readings, load_params, sonars_of
 
 log = logging.getLogger("wallsim.robot")
 
-SIBLING_GRACE = 0.02  # wall s to wait for the other sonars of the same tick
-STALE_PERIODS = 3.0   # a reading older than this many periods counts as missing
-STATE_PERIOD = 1.0    # wall s between state heartbeats
+SIBLING_GRACE = 0.05  # wall s to wait for the other sonars of the same tick
+STATE_PERIOD = 1.0    # simulated s between state heartbeats
 
 
 class SpawnRefused(WallsimError):
@@ -112,17 +111,20 @@ class RobotNode:
         self.robot_id = robot_id
         p = self.prefix
         s = self.session
+        # the token comes last: once the server sees it, this robot can hear its sonars
+        block = zenoh.CongestionControl.BLOCK  # a lost answer would stall a lockstep tick
+        self._cmd = s.declare_publisher(keys.cmd_vel_key(p, robot_id), express=True,
+                                        congestion_control=block)
+        self._state = s.declare_publisher(keys.state_key(p, robot_id), congestion_control=block)
         self._entities = [
-            s.liveliness().declare_token(keys.alive_key(p, robot_id)),
             s.declare_subscriber(keys.sonar_key(p, robot_id, "*"), self.readings.on_sample),
+            s.liveliness().declare_token(keys.alive_key(p, robot_id)),
         ]
-        self._cmd = s.declare_publisher(keys.cmd_vel_key(p, robot_id), express=True)
-        self._state = s.declare_publisher(keys.state_key(p, robot_id))
 
     def run(self, stop: threading.Event) -> None:
         """Step the controller on each new sensor tick until ``stop`` is set."""
         last_stamp = -math.inf
-        last_state, last_state_time = None, 0.0
+        last_state, last_state_time = None, -math.inf
         while not stop.is_set():
             if not self.readings.arrived.wait(0.1):
                 continue
@@ -134,8 +136,8 @@ class RobotNode:
             if stamp <= last_stamp:
                 continue
             last_stamp = stamp
-            values = {name: (r.range if stamp - r.stamp <= STALE_PERIODS * self._periods.get(
-                name, 0.1) else None) for name, r in snapshot.items()}
+            values = fresh_readings({name: (r.stamp, r.range) for name, r in snapshot.items()},
+                                    stamp, self._periods)
             previous = self.controller.state.behaviour
             command = self.controller.step(stamp, values)
             seq = max(r.seq for r in snapshot.values() if r.stamp == stamp)
@@ -144,23 +146,25 @@ class RobotNode:
             if state.behaviour != previous:
                 log.info("%s: %s -> %s (tracking %s, zone %s)", self.robot_id, previous,
                          state.behaviour, state.tracked_sonar, state.zone)
-            now = time.monotonic()
             changed = last_state is None or (state.behaviour, state.tracked_sonar, state.zone) \
                 != (last_state.behaviour, last_state.tracked_sonar, last_state.zone)
-            if changed or now - last_state_time >= STATE_PERIOD:
+            if changed or stamp - last_state_time >= STATE_PERIOD:
                 self._state.put(encode(state))
-                last_state, last_state_time = state, now
+                last_state, last_state_time = state, stamp
 
     def _wait_for_siblings(self, stop: threading.Event) -> dict[str, Range]:
-        """The readings of the newest tick: wait briefly for every sonar to report it."""
+        """The readings of the newest tick: wait briefly for the other sonars expected at it
+        (those that reported at their previous period; a silent one is not waited for)."""
         deadline = time.monotonic() + SIBLING_GRACE
         while True:
             snapshot = self.readings.snapshot()
             if not snapshot:
                 return snapshot
             newest = max(r.stamp for r in snapshot.values())
-            complete = len(snapshot) == len(self._periods) and all(
-                r.stamp == newest for r in snapshot.values())
+            complete = all(
+                (r := snapshot.get(name)) is not None and r.stamp == newest
+                for name, period in self._periods.items()
+                if name not in snapshot or newest - snapshot[name].stamp <= 1.5 * period)
             left = deadline - time.monotonic()
             if complete or left <= 0 or stop.is_set():
                 return snapshot

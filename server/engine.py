@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from common.messages import Pose, Region, RobotDescription, SensorDescription
+from server.faults import Fault, parse_fault  # noqa: F401  (parse_fault: for the nodes)
 from server.raycast import cast_rays, point_segment_distance
 
 if TYPE_CHECKING:
@@ -94,13 +95,14 @@ class World:
     """Every robot's body in one map; call ``step(dt)`` to advance simulated time."""
 
     def __init__(self, world_map: WorldMap, *, physics_rate: float = 50.0, seed: int = 0,
-                 cmd_timeout: float | None = 0.5):
+                 cmd_timeout: float | None = 0.5, faults: list[Fault] | tuple = ()):
         if physics_rate <= 0:
             raise ValueError("physics_rate must be positive")
         self.map = world_map
         self.tick_dt = 1.0 / physics_rate
         self.cmd_timeout = cmd_timeout
         self.seed = seed
+        self.faults = list(faults)
         self._rng = np.random.default_rng(seed)
         self._segments = np.asarray(world_map.segments, dtype=float).reshape(-1, 4)
         self._ticks = 0
@@ -122,6 +124,7 @@ class World:
         self._anchor_tick = np.zeros(0, int)  # ...and its tick
         self._clearance = np.zeros(0)        # lower bound of free travel before any wall
         self._noisy = np.zeros(0, bool)
+        self._spawn_time = np.zeros(0)
         self._rebuild_sensor_tables()
 
     # ------------------------------------------------------------------ queries
@@ -215,6 +218,7 @@ class World:
             np.array([[p.x, p.y]]), np.array([description.radius]))[0])
         self._noisy = np.append(self._noisy, bool(description.noise.linear
                                                   or description.noise.angular))
+        self._spawn_time = np.append(self._spawn_time, self.sim_time)
         self._rebuild_sensor_tables()
         return placement
 
@@ -224,7 +228,8 @@ class World:
         del self._ids[row], self._descriptions[row], self._noise_rngs[row]
         self._index = {rid: i for i, rid in enumerate(self._ids)}
         for name in ("_pose", "_cmd", "_vel", "_cmd_time", "_blocked", "_collisions", "_distance",
-                     "_applied", "_anchor", "_anchor_tick", "_clearance", "_noisy"):
+                     "_applied", "_anchor", "_anchor_tick", "_clearance", "_noisy",
+                     "_spawn_time"):
             setattr(self, name, getattr(self, name)[keep])
         self._rebuild_sensor_tables()
 
@@ -276,6 +281,10 @@ class World:
     def sense_all(self) -> list[SonarReading]:
         """Every sonar's noise-free reading now; schedules and generators are untouched."""
         return self._sense(np.ones(len(self._s_robot), bool), advance=False)
+
+    def ticks_to_next_sensor(self) -> int:
+        """Whole ticks until the next tick at which some sensor falls due (at least 1)."""
+        return self._ticks_to_next_event()
 
     def _ticks_to_next_event(self) -> int:
         """Ticks until (and including) the next one at which a sensor falls due."""
@@ -421,6 +430,7 @@ class World:
         self._s_max = np.array([s.max_range for _, s in sensors], float)
         self._s_noise = np.array([s.noise_std for _, s in sensors], float)
         self._s_period = np.array([1.0 / s.rate for _, s in sensors], float)
+        self._s_silent_at = np.array([self._silent_at(row, s.name) for row, s in sensors], float)
         # schedule and sequence survive a rebuild; a new sensor reads on the next tick, then
         # every period after that
         first = self.sim_time + self.tick_dt
@@ -429,6 +439,12 @@ class World:
         offsets = [ray_offsets(s) for _, s in sensors]
         self._r_sensor = np.repeat(np.arange(len(sensors)), [len(o) for o in offsets]).astype(int)
         self._r_angle = np.concatenate(offsets) if offsets else np.zeros(0)
+
+    def _silent_at(self, row: int, sensor: str) -> float:
+        """Simulated time from which a fault silences this sensor (+inf: never)."""
+        afters = [f.after for f in self.faults
+                  if f.kind == "silent" and f.applies_to(self._ids[row], sensor)]
+        return self._spawn_time[row] + min(afters) if afters else math.inf
 
     def _sense(self, due: np.ndarray, advance: bool) -> list[SonarReading]:
         now = self.sim_time
@@ -461,6 +477,8 @@ class World:
                 self._s_next[s] += self._s_period[s]
                 if self._s_next[s] <= now + _EPS:  # a sensor never fires twice in one tick
                     self._s_next[s] = now + self._s_period[s]
+            if now >= self._s_silent_at[s] - _EPS:
+                continue  # a silent sensor keeps its schedule but says nothing
             robot_id, _ = self._s_key[s]
             readings.append(SonarReading(robot_id, self._s_list[s], seq, now, float(value)))
         return readings

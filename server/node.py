@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import queue
 import signal
 import threading
 import time
@@ -25,10 +26,10 @@ from common.errors import WallsimError
 from common.logs import RateLimitedLog, setup_logging
 from common.maps import WorldMap, load_map
 from common.messages import (ULTRASOUND, Clock, Collision, DeleteRequest, Error, MapInfo,
-                             MoveRequest, Odometry, Range, RobotDescription, ServerStatus,
+                             MoveRequest, Odometry, Range, ResetRequest, RobotDescription, ServerStatus,
                              Spawned, SpawnRequest, Twist, decode, encode, is_finite)
 from common.zconfig import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
-from server.engine import PlacementError, StepResult, World
+from server.engine import PlacementError, StepResult, World, parse_fault
 
 log = logging.getLogger("wallsim.server")
 
@@ -53,6 +54,8 @@ class ServerOptions:
     odom_rate: float = 10.0
     clock_rate: float = 10.0
     default_description: RobotDescription | None = None
+    lockstep: bool = False
+    lockstep_timeout: float = 1.0  # wall s a live robot may take to answer a sensor tick
 
 
 @dataclass
@@ -75,6 +78,10 @@ class ServerNode:
         self.prefix = options.prefix
         self.default_description = options.default_description or load_description()
         self.rejected = Rejections()
+        # lockstep must lose nothing (a lost reading stalls a tick); otherwise, the newest wins
+        self._congestion = (zenoh.CongestionControl.BLOCK if options.lockstep
+                            else zenoh.CongestionControl.DROP)
+        self._reset_clock = True  # (re)anchor the pacing on the next loop turn
         self._links: dict[str, RobotLink] = {}
         self._next_robot_number = 0
         p = self.prefix
@@ -90,9 +97,18 @@ class ServerNode:
                                self._on_move),
             keys.status_key(p): (session.declare_queryable(keys.status_key(p), fifo(256)),
                                  self._on_status),
+            keys.reset_key(p): (session.declare_queryable(keys.reset_key(p), fifo(64)),
+                                self._on_reset),
         }
-        self._commands = session.declare_subscriber(keys.any_robot(p, "cmd_vel"),
-                                                    fifo(CHANNEL_DEPTH))
+        # commands land in a queue the loop can block on (lockstep waits for answers)
+        self._command_queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._commands = session.declare_subscriber(
+            keys.any_robot(p, "cmd_vel"),
+            lambda sample: self._command_queue.put((str(sample.key_expr),
+                                                   sample.payload.to_bytes())))
+        self._tokens: set[str] = set()        # ids whose liveliness token is present
+        self._spawned_at: dict[str, float] = {}  # wall time of each spawn, for lockstep
+        self._answers: dict[str, int] = {}    # lockstep: robot id -> the seq it must answer
         self._alive = session.liveliness().declare_subscriber(keys.any_alive(p), fifo(4096),
                                                               history=True)
         self._clock = session.declare_publisher(keys.clock_key(p))
@@ -101,15 +117,25 @@ class ServerNode:
 
     # ------------------------------------------------------------------ the loop
     def run(self, stop: threading.Event) -> None:
-        """Step the world in real time (times the factor) until ``stop`` is set."""
-        world, rtf = self.world, self.options.realtime_factor
-        tick = world.tick_dt
+        if self.options.lockstep:
+            self.run_lockstep(stop)
+        else:
+            self.run_clocked(stop)
+
+    def run_clocked(self, stop: threading.Event) -> None:
+        """Step the world in real time (times the factor; 0: flat out) until ``stop``."""
+        rtf = self.options.realtime_factor
         odom_period = 1.0 / self.options.odom_rate
         clock_period = 1.0 / self.options.clock_rate
-        next_odom = next_clock = world.sim_time
-        anchor_wall, anchor_sim = time.monotonic(), world.sim_time
+        self._reset_clock = True
         while not stop.is_set():
             self.poll()
+            world = self.world  # a reset replaces it
+            tick = world.tick_dt
+            if self._reset_clock:
+                self._reset_clock = False
+                next_odom = next_clock = world.sim_time
+                anchor_wall, anchor_sim = time.monotonic(), world.sim_time
             if rtf > 0:
                 target = anchor_sim + (time.monotonic() - anchor_wall) * rtf
                 if target - world.sim_time > MAX_CATCH_UP:  # too slow: drop time, not ticks
@@ -127,12 +153,78 @@ class ServerNode:
                 next_clock = world.sim_time + clock_period
                 self._clock.put(encode(Clock(world.sim_time, rtf)))
 
+    def run_lockstep(self, stop: threading.Event) -> None:
+        """Each sensor tick waits until every live robot has answered its readings.
+
+        A robot is live once its liveliness token is seen; while a robot spawned less than
+        ``lockstep_timeout`` ago has no token yet, the clock holds (so that it misses no
+        reading). A robot that does not answer within the timeout gets a zero command and
+        is counted (``lockstep_timeout``); time moves on.
+        """
+        rtf = self.options.realtime_factor
+        timeout = self.options.lockstep_timeout
+        while not stop.is_set():
+            self.poll()
+            if not self._ready_for_tick():
+                self._wait_for_input(0.005)
+                self._reset_clock = True  # the clock held: pace from when it moves again
+                continue
+            world = self.world
+            if self._reset_clock:
+                self._reset_clock = False
+                anchor_wall, anchor_sim = time.monotonic(), world.sim_time
+            if rtf > 0:  # lockstep, but never faster than the factor
+                ahead = (world.sim_time - anchor_sim) / rtf - (time.monotonic() - anchor_wall)
+                if ahead > 0:
+                    stop.wait(min(ahead, 0.05))
+                    continue
+            result = world.step(world.tick_dt * world.ticks_to_next_sensor())
+            self.publish(result)
+            self.publish_odometry()
+            self._clock.put(encode(Clock(world.sim_time, rtf)))
+            self._answers = {}
+            for reading in result.readings:
+                if reading.robot_id in self._tokens:
+                    seq = max(self._answers.get(reading.robot_id, -1), reading.seq)
+                    self._answers[reading.robot_id] = seq
+            deadline = time.monotonic() + timeout
+            while self._answers and not stop.is_set():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    for robot_id in list(self._answers):
+                        self.rejected.count("lockstep_timeout", f"{robot_id} did not answer")
+                        self.world.command(robot_id, 0.0, 0.0)
+                    self._answers = {}
+                    break
+                self._wait_for_input(min(left, 0.05))
+                self.poll()
+
+    def _ready_for_tick(self) -> bool:
+        """False while there is no robot, or a new robot's token has not arrived yet."""
+        if len(self.world) == 0:
+            return False
+        now = time.monotonic()
+        return all(rid in self._tokens or now - self._spawned_at.get(rid, 0.0) >
+                   self.options.lockstep_timeout for rid in self.world.robot_ids)
+
+    def _wait_for_input(self, timeout: float) -> None:
+        """Block until a command arrives (then handle it), or for at most ``timeout``."""
+        try:
+            key, data = self._command_queue.get(timeout=timeout)
+        except queue.Empty:
+            return
+        self._on_command(key, data)
+
     def poll(self) -> None:
         """Handle everything that arrived since the last tick."""
         while (sample := self._alive.try_recv()) is not None:
             self._on_liveliness(sample)
-        while (sample := self._commands.try_recv()) is not None:
-            self._on_command(sample)
+        while True:
+            try:
+                key, data = self._command_queue.get_nowait()
+            except queue.Empty:
+                break
+            self._on_command(key, data)
         for key, (queryable, handler) in self._queryables.items():
             while (query := queryable.try_recv()) is not None:
                 with query:
@@ -167,11 +259,10 @@ class ServerNode:
             link.odom_seq += 1
 
     # ------------------------------------------------------------------ inputs
-    def _on_command(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
+    def _on_command(self, key: str, data: bytes) -> None:
         robot_id = keys.robot_id_of(key, self.prefix)
         try:
-            twist = decode(sample.payload.to_bytes(), Twist)
+            twist = decode(data, Twist)
         except msgspec.DecodeError as exc:
             self.rejected.count("malformed", f"{key}: {exc}")
             return
@@ -181,11 +272,19 @@ class ServerNode:
         if robot_id not in self.world:
             self.rejected.count("unknown_robot", key)
             return
+        if self.options.lockstep and robot_id in self._answers:
+            if twist.seq != self._answers[robot_id]:
+                return  # an answer to an earlier tick: the robot is catching up
+            del self._answers[robot_id]
         self.world.command(robot_id, twist.linear, twist.angular)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         robot_id = keys.robot_id_of(str(sample.key_expr), self.prefix)
-        if sample.kind == zenoh.SampleKind.DELETE and robot_id in self.world:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._tokens.add(robot_id)
+            return
+        self._tokens.discard(robot_id)
+        if robot_id in self.world:
             self._remove(robot_id, "its liveliness token is gone")
 
     # Replies go out on the queryable's own key, so that a wildcard query gets one distinct
@@ -194,9 +293,29 @@ class ServerNode:
         query.reply(key, self._map_reply)
 
     def _on_status(self, query: zenoh.Query, key: str) -> None:
-        status = ServerStatus(self.world.map.name, self.world.robot_ids, self.world.sim_time,
-                              self.options.realtime_factor, dict(self.rejected.counts))
-        query.reply(key, encode(status))
+        query.reply(key, encode(self._status()))
+
+    def _on_reset(self, query: zenoh.Query, key: str) -> None:
+        request = self._decode_query(query, key, ResetRequest, empty_ok=True)
+        if request is None:
+            return
+        if len(self.world):
+            self._refuse(query, "reset", f"delete the {len(self.world)} robots first")
+            return
+        if request.seed is not None and not 0 <= request.seed < 2**63:
+            self._refuse(query, "reset", "seed: expected an integer in [0, 2^63)")
+            return
+        old = self.world
+        self.world = World(old.map, physics_rate=1.0 / old.tick_dt,
+                           seed=old.seed if request.seed is None else request.seed,
+                           cmd_timeout=old.cmd_timeout, faults=old.faults)
+        self._reset_clock = True
+        log.info("reset: simulated time 0, seed %d", self.world.seed)
+        query.reply(key, encode(self._status()))
+
+    def _status(self) -> ServerStatus:
+        return ServerStatus(self.world.map.name, self.world.robot_ids, self.world.sim_time,
+                            self.options.realtime_factor, dict(self.rejected.counts))
 
     def _on_spawn(self, query: zenoh.Query, key: str) -> None:
         request = self._decode_query(query, key, SpawnRequest, empty_ok=True)
@@ -207,7 +326,8 @@ class ServerNode:
         except (PlacementError, WallsimError, ValueError, zenoh.ZError) as exc:
             self._refuse(query, "spawn", str(exc))
             return
-        query.reply(key, encode(Spawned(robot_id, self.world.pose(robot_id))))
+        query.reply(key, encode(Spawned(robot_id, self.world.pose(robot_id),
+                                        self.world.sim_time)))
 
     def _on_delete(self, query: zenoh.Query, key: str) -> None:
         request = self._decode_query(query, key, DeleteRequest)
@@ -230,7 +350,7 @@ class ServerNode:
             return
         pose = self.world.pose(request.id)
         log.info("moved %s to (%.3f, %.3f, %.3f)", request.id, pose.x, pose.y, pose.theta)
-        query.reply(key, encode(Spawned(request.id, pose)))
+        query.reply(key, encode(Spawned(request.id, pose, self.world.sim_time)))
 
     # ------------------------------------------------------------------ helpers
     def _decode_query(self, query: zenoh.Query, key: str, kind: type, empty_ok: bool = False):
@@ -268,11 +388,14 @@ class ServerNode:
         if robot_id in self.world:
             raise ValueError(f"duplicate robot id {robot_id!r}")
         p = self.prefix
+        def publisher(key: str) -> zenoh.Publisher:
+            return self.session.declare_publisher(key, congestion_control=self._congestion)
+
         link = RobotLink(  # declared first: a body never exists without its publishers
-            sonars={s.name: self.session.declare_publisher(keys.sonar_key(p, robot_id, s.name))
+            sonars={s.name: publisher(keys.sonar_key(p, robot_id, s.name))
                     for s in description.sensors},
-            odom=self.session.declare_publisher(keys.odom_key(p, robot_id)),
-            collision=self.session.declare_publisher(keys.collision_key(p, robot_id)))
+            odom=publisher(keys.odom_key(p, robot_id)),
+            collision=publisher(keys.collision_key(p, robot_id)))
         try:
             placement = self.world.spawn(robot_id, description, pose=request.pose,
                                          region=region, seed=request.seed)
@@ -281,6 +404,7 @@ class ServerNode:
                 publisher.undeclare()
             raise
         self._links[robot_id] = link
+        self._spawned_at[robot_id] = time.monotonic()
         pose = placement.pose
         how = (f", default pose after {placement.tries} tries" if placement.fallback else "")
         log.info("spawned %s at (%.3f, %.3f, %.3f)%s", robot_id, pose.x, pose.y, pose.theta, how)
@@ -295,6 +419,8 @@ class ServerNode:
 
     def _remove(self, robot_id: str, why: str) -> None:
         self.world.remove(robot_id)
+        self._answers.pop(robot_id, None)
+        self._spawned_at.pop(robot_id, None)
         link = self._links.pop(robot_id, None)
         if link is not None:
             for publisher in (*link.sonars.values(), link.odom, link.collision):
@@ -316,6 +442,13 @@ def add_arguments(parser) -> None:
     parser.add_argument("--odom-rate", type=float, default=10.0, metavar="HZ")
     parser.add_argument("--description", default=None, metavar="FILE",
                         help="the robot spawned when a request names none")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="each sensor tick waits for every live robot's answer")
+    parser.add_argument("--lockstep-timeout", type=float, default=1.0, metavar="S",
+                        help="wall seconds a robot may take to answer (default %(default)s)")
+    parser.add_argument("--fault", action="append", default=[], metavar="ROBOT:SENSOR:silent@T",
+                        help="the sensor stops answering T simulated seconds after the "
+                        "robot's spawn (ROBOT may be '*'); repeatable")
     add_zenoh_arguments(parser, default_mode="router", default_listen=[DEFAULT_ENDPOINT])
 
 
@@ -333,8 +466,10 @@ def run(args) -> int:
     _check_positive(args.odom_rate, "--odom-rate")
     world_map: WorldMap = load_map(args.map)
     description = load_description(args.description)
+    _check_positive(args.lockstep_timeout, "--lockstep-timeout")
+    faults = [parse_fault(text) for text in args.fault]
     world = World(world_map, physics_rate=args.physics_rate, seed=args.seed,
-                  cmd_timeout=args.cmd_timeout or None)
+                  cmd_timeout=args.cmd_timeout or None, faults=faults)
     config = config_from_args(args)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -345,10 +480,12 @@ def run(args) -> int:
         raise WallsimError("zenoh", f"cannot open a session: {exc}") from None
     try:
         options = ServerOptions(args.prefix, args.realtime_factor, args.odom_rate,
-                                default_description=description)
+                                default_description=description, lockstep=args.lockstep,
+                                lockstep_timeout=args.lockstep_timeout)
         node = ServerNode(session, world, options)
-        log.info("serving map %r (%d segments) on prefix %r, realtime factor %g", world_map.name,
-                 len(world_map.segments), args.prefix, args.realtime_factor)
+        log.info("serving map %r (%d segments) on prefix %r, realtime factor %g%s",
+                 world_map.name, len(world_map.segments), args.prefix, args.realtime_factor,
+                 ", lockstep" if args.lockstep else "")
         node.run(stop)
     finally:
         session.close()

@@ -1,0 +1,290 @@
+"""``wallsim eval``: the paper's claim as numbers, over many random starts.
+
+Each episode draws a random start in the region (the map's default start region when none
+is given) and a random heading from its own seed (``--seed K``: episodes K, K+1, ...), runs
+for ``--duration`` simulated seconds, and is judged from the true pose and the map's
+geometry. ``--transport inproc`` steps the engine and the controller in this process;
+``zenoh`` runs real ``wallsim server --lockstep`` and ``wallsim robot`` processes. Both give
+the same trajectories for the same seed.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import multiprocessing
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+from common.demo import free_port, resolve_map
+from common.errors import WallsimError
+from common.evaluation import (EpisodeRecord, EpisodeSpec, LockstepServer, as_arrays,
+                               run_inproc, run_zenoh, start_pose)
+from common.maps import load_map
+from common.messages import Region
+from common.metrics import Limits, Trajectory, episode_metrics, summarize
+
+EPISODE_KEYS = ("seed", "start", "success", "collisions", "found_wall_at", "wall",
+                "time_in_band", "time_in_limits", "mean_abs_error", "tracking_losses", "laps",
+                "distance_travelled")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--map", required=True, metavar="PATH")
+    parser.add_argument("--description", default=None, metavar="FILE",
+                        help="robot description (default: the shipped robot)")
+    parser.add_argument("--params", default=None, metavar="FILE",
+                        help="wall follower parameters (default: the shipped ones)")
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--duration", type=float, default=300.0, metavar="SIM_S")
+    parser.add_argument("--seed", type=int, default=0, metavar="K")
+    parser.add_argument("--x-range", nargs=2, type=float, default=None, metavar=("MIN", "MAX"))
+    parser.add_argument("--y-range", nargs=2, type=float, default=None, metavar=("MIN", "MAX"))
+    parser.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
+    parser.add_argument("--jobs", type=int, default=1, metavar="J",
+                        help="episodes run side by side (processes; servers for zenoh)")
+    parser.add_argument("--fault", action="append", default=[], metavar="SENSOR:silent@T",
+                        help="the sensor stops answering T simulated seconds into each "
+                        "episode (ROBOT:SENSOR:silent@T also accepted); repeatable")
+    parser.add_argument("--json", default=None, metavar="OUT")
+    parser.add_argument("--csv", default=None, metavar="OUT")
+    parser.add_argument("--plot", default=None, metavar="OUT.png")
+    parser.add_argument("--log-dir", default=None, help="zenoh transport: process logs")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _fault_texts(faults: list[str]) -> list[str]:
+    from server.faults import parse_fault
+
+    texts = [f if f.count(":") >= 2 else f"*:{f}" for f in faults]
+    for text in texts:
+        parse_fault(text)  # a bad fault fails now, with its one-line error
+    return texts
+
+
+def _validate(args):
+    if args.episodes < 1:
+        raise WallsimError("--episodes", f"expected at least 1, got {args.episodes}")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise WallsimError("--duration", f"expected a positive number, got {args.duration}")
+    if args.jobs < 1:
+        raise WallsimError("--jobs", f"expected at least 1, got {args.jobs}")
+    if args.seed < 0:
+        raise WallsimError("--seed", f"expected a non-negative integer, got {args.seed}")
+    from robot.node import region_from_args
+
+    region = region_from_args(args)
+    map_path = resolve_map(args.map)
+    world_map = load_map(map_path)
+    if args.plot:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise WallsimError("--plot", "needs matplotlib: pip install 'wallsim[plot]'") \
+                from None
+    return map_path, world_map, region
+
+
+def run(args) -> int:
+    from common.description import load_description
+    from robot.controller import load_params
+
+    map_path, world_map, region = _validate(args)
+    description = load_description(args.description)
+    params = load_params(args.params)
+    faults = _fault_texts(args.fault)
+    specs = [EpisodeSpec(i, args.seed + i, args.duration, region) for i in range(args.episodes)]
+    progress = Progress(len(specs), enabled=not args.quiet and sys.stderr.isatty())
+    if args.transport == "inproc":
+        records = _run_inproc_all(specs, map_path, args, faults, progress)
+    else:
+        records = _run_zenoh_all(specs, map_path, args, faults, progress)
+    progress.done()
+    limits = Limits.for_range(min(s.max_range for s in description.sensors),
+                              (params.min_limit, params.min_range, params.max_range,
+                               params.max_limit))
+    episodes = [_episode(record, world_map, limits) for record in records]
+    summary = summarize([metrics for _, metrics in episodes])
+    print(format_table(episodes, summary))
+    report = {"map": str(args.map), "transport": args.transport, "duration": args.duration,
+              "episodes": [row for row, _ in episodes], "summary": summary}
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+    if args.csv:
+        write_csv(Path(args.csv), [row for row, _ in episodes])
+    if args.plot:
+        from common.plots import plot_trajectories
+
+        plot_trajectories(Path(args.plot), world_map, records, episodes)
+    return 0
+
+
+def _episode(record: EpisodeRecord, world_map, limits: Limits):
+    t, xy, tracked = as_arrays(record)
+    metrics = episode_metrics(Trajectory(t, xy, tracked), world_map, limits,
+                              collisions=record.collisions,
+                              tracking_losses=record.tracking_losses,
+                              found_wall_at=record.found_wall_at)
+    row = {"seed": record.spec.seed, "start": start_pose(record), "success": metrics.success,
+           "collisions": metrics.collisions, "found_wall_at": metrics.found_wall_at,
+           "wall": metrics.wall, "time_in_band": metrics.time_in_band,
+           "time_in_limits": metrics.time_in_limits, "mean_abs_error": metrics.mean_abs_error,
+           "tracking_losses": metrics.tracking_losses, "laps": metrics.laps,
+           "distance_travelled": metrics.distance_travelled}
+    return row, metrics
+
+
+# ---------------------------------------------------------------------- transports
+_worker_state: dict = {}
+
+
+def _init_worker(map_path: str, description_path, params_path, faults: list[str]) -> None:
+    from common.description import load_description
+    from robot.controller import load_params
+    from server.faults import parse_fault
+
+    _worker_state.update(world_map=load_map(map_path),
+                         description=load_description(description_path),
+                         params=load_params(params_path),
+                         faults=[parse_fault(f) for f in faults])
+
+
+def _run_one_inproc(spec: EpisodeSpec) -> EpisodeRecord:
+    s = _worker_state
+    return run_inproc(spec, s["world_map"], s["description"], s["params"], s["faults"])
+
+
+def _run_inproc_all(specs, map_path, args, faults, progress) -> list[EpisodeRecord]:
+    init = (str(map_path), args.description, args.params, faults)
+    if args.jobs == 1:
+        _init_worker(*init)
+        records = []
+        for spec in specs:
+            records.append(_run_one_inproc(spec))
+            progress.step()
+        return records
+    context = multiprocessing.get_context("spawn")  # never fork (Zenoh, threads)
+    records = [None] * len(specs)
+    with context.Pool(args.jobs, initializer=_init_worker, initargs=init) as pool:
+        for record in pool.imap_unordered(_run_one_inproc, specs):
+            records[record.spec.index] = record
+            progress.step()
+    return records
+
+
+def _run_zenoh_all(specs, map_path, args, faults, progress) -> list[EpisodeRecord]:
+    log_dir = Path(args.log_dir or tempfile.mkdtemp(prefix="wallsim-eval-"))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    description = Path(args.description) if args.description else None
+    params = Path(args.params) if args.params else None
+    records: list[EpisodeRecord | None] = [None] * len(specs)
+    errors: list[BaseException] = []
+    lock = threading.Lock()
+    pending = list(reversed(specs))
+
+    def job(number: int) -> None:
+        server = None
+        try:
+            server = LockstepServer(map_path, f"tcp/127.0.0.1:{free_port()}",
+                                    log_dir / f"server{number}.log", faults, description)
+            while True:
+                with lock:
+                    if not pending or errors:
+                        return
+                    spec = pending.pop()
+                record = run_zenoh(spec, server, log_dir / f"robot{spec.index}.log",
+                                   description, params)
+                with lock:
+                    records[spec.index] = record
+                progress.step()
+        except BaseException as exc:  # reported once all jobs have stopped
+            with lock:
+                errors.append(exc)
+        finally:
+            if server is not None:
+                server.close()
+
+    threads = [threading.Thread(target=job, args=(n,)) for n in range(args.jobs)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    if errors:
+        error = errors[0]
+        if isinstance(error, WallsimError):
+            raise error
+        raise WallsimError(log_dir, f"an episode failed: {error!r}")
+    return records
+
+
+# ---------------------------------------------------------------------- output
+class Progress:
+    """A one-line progress bar on stderr (only on a terminal)."""
+
+    def __init__(self, total: int, enabled: bool):
+        self.total, self.enabled, self.count = total, enabled, 0
+        self._lock = threading.Lock()
+        self._draw()
+
+    def step(self) -> None:
+        with self._lock:
+            self.count += 1
+            self._draw()
+
+    def _draw(self) -> None:
+        if self.enabled:
+            width = 30
+            filled = int(width * self.count / max(1, self.total))
+            sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] "
+                             f"{self.count}/{self.total} episodes")
+            sys.stderr.flush()
+
+    def done(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def _fmt(value, spec: str = ".2f", scale: float = 1.0, unit: str = "") -> str:
+    if value is None:
+        return "-"
+    return f"{value * scale:{spec}}{unit}"
+
+
+def format_table(episodes, summary: dict) -> str:
+    head = (f"{'seed':>5} {'ok':>3} {'bumps':>5} {'found':>7} {'wall':>7} {'band':>7} "
+            f"{'limits':>7} {'err':>6} {'lost':>4} {'laps':>5} {'dist':>7}")
+    lines = [head, "-" * len(head)]
+    for row, _ in episodes:
+        lines.append(
+            f"{row['seed']:>5} {'yes' if row['success'] else 'NO':>3} {row['collisions']:>5} "
+            f"{_fmt(row['found_wall_at'], '.1f', unit='s'):>7} {row['wall'] or '-':>7} "
+            f"{_fmt(row['time_in_band'], '.1f', 100, '%'):>7} "
+            f"{_fmt(row['time_in_limits'], '.1f', 100, '%'):>7} "
+            f"{_fmt(row['mean_abs_error'], '.2f'):>6} {row['tracking_losses']:>4} "
+            f"{row['laps']:>5.1f} {row['distance_travelled']:>6.0f}m")
+    lines.append("-" * len(head))
+    s = summary
+    lines.append(
+        f"episodes {s['episodes']}, success rate {_fmt(s['success_rate'], '.1f', 100, '%')}, "
+        f"collisions {s['collisions']}, tracking losses {s['tracking_losses']}; medians: "
+        f"found at {_fmt(s['median_found_wall_at'], '.1f', unit=' s')}, "
+        f"in band {_fmt(s['median_time_in_band'], '.1f', 100, '%')}, "
+        f"in limits {_fmt(s['median_time_in_limits'], '.1f', 100, '%')}, "
+        f"error {_fmt(s['median_mean_abs_error'], '.2f', unit=' m')}, "
+        f"laps {_fmt(s['median_laps'], '.1f')}, "
+        f"distance {_fmt(s['median_distance_travelled'], '.0f', unit=' m')}")
+    return "\n".join(lines)
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    with path.open("w", newline="") as out:
+        writer = csv.writer(out)
+        header = [k for k in EPISODE_KEYS if k != "start"]
+        writer.writerow(header[:1] + ["start_x", "start_y", "start_theta"] + header[1:])
+        for row in rows:
+            start = row["start"]
+            writer.writerow([row["seed"], start["x"], start["y"], start["theta"]]
+                            + [row[k] for k in header[1:]])

@@ -1,0 +1,229 @@
+"""Episodes of the wall follower, run in one process or over Zenoh, and their records.
+
+``inproc`` steps the engine and the controller in this process, exactly as a lockstep
+server and a robot client do across processes: one engine step to the next sensor tick,
+the readings handed to the controller, its command applied before time moves on. So for
+the same seed both transports give the same trajectory, sample for sample.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from common import keys
+from common.errors import WallsimError
+from common.messages import (Collision, Odometry, Region, ResetRequest, RobotDescription,
+                             RobotState, ServerStatus, decode, encode)
+
+PROJECT_ROOT = Path(__file__).resolve().parent.parent
+EPISODE_ROBOT = "robot0"
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    index: int
+    seed: int
+    duration: float  # simulated seconds
+    region: Region | None = None
+
+
+@dataclass
+class EpisodeRecord:
+    """What an episode produced: sampled true poses and the controller's events."""
+
+    spec: EpisodeSpec
+    start: tuple[float, float, float] | None = None  # x, y, theta
+    t: list[float] = field(default_factory=list)      # at every sensor tick
+    xy: list[tuple[float, float]] = field(default_factory=list)
+    tracked: list[bool] = field(default_factory=list)
+    collisions: int = 0
+    found_wall_at: float | None = None
+    tracking_losses: int = 0
+
+
+# ---------------------------------------------------------------------- in one process
+def run_inproc(spec: EpisodeSpec, world_map, description: RobotDescription, params,
+               faults=()) -> EpisodeRecord:
+    """One episode with the engine and the controller in this process (no Zenoh)."""
+    from robot.controller import WallFollower, fresh_readings, sonars_of
+    from server.engine import World
+
+    world = World(world_map, seed=spec.seed, faults=list(faults))
+    placement = world.spawn(EPISODE_ROBOT, description, region=spec.region, seed=spec.seed)
+    controller = WallFollower(sonars_of(description), params)
+    periods = {s.name: 1.0 / s.rate for s in description.sensors}
+    record = EpisodeRecord(spec, (placement.pose.x, placement.pose.y, placement.pose.theta))
+    latest: dict[str, tuple[float, float]] = {}
+    while world.sim_time < spec.duration - 1e-9:
+        result = world.step(world.tick_dt * world.ticks_to_next_sensor())
+        record.collisions += sum(e.stamp <= spec.duration + 1e-9 for e in result.collisions)
+        if not result.readings or result.sim_time > spec.duration + 1e-9:
+            continue
+        for reading in result.readings:
+            latest[reading.sensor.name] = (reading.stamp, reading.range)
+        x, y, _ = world.poses()[0]
+        record.t.append(result.sim_time)
+        record.xy.append((float(x), float(y)))
+        command = controller.step(result.sim_time, fresh_readings(latest, result.sim_time,
+                                                                  periods))
+        world.command(EPISODE_ROBOT, command.linear, command.angular)
+    record.found_wall_at = controller.state.wall_found_at
+    record.tracking_losses = controller.state.tracking_losses
+    record.tracked = _tracked_at(record)
+    return record
+
+
+# ---------------------------------------------------------------------- over Zenoh
+class LockstepServer:
+    """A ``wallsim server --lockstep`` process and a client session to it."""
+
+    def __init__(self, map_path: Path, endpoint: str, log_path: Path, faults: list[str],
+                 description: Path | None, prefix: str = keys.DEFAULT_PREFIX):
+        import zenoh
+
+        from common.zconfig import make_config
+
+        self.endpoint, self.prefix = endpoint, prefix
+        argv = ["server", "--map", str(map_path), "-l", endpoint, "--lockstep",
+                "--realtime-factor", "0", "--prefix", prefix]
+        for fault in faults:
+            argv += ["--fault", fault]
+        if description is not None:
+            argv += ["--description", str(description)]
+        self.log = open(log_path, "ab")
+        self.process = _start(argv, self.log)
+        deadline = time.monotonic() + 30
+        self.session = None
+        while self.session is None:
+            try:
+                self.session = zenoh.open(make_config("client", connect=[endpoint]))
+            except zenoh.ZError:
+                if time.monotonic() > deadline or self.process.poll() is not None:
+                    raise WallsimError(log_path, "the lockstep server did not start") from None
+                time.sleep(0.1)
+        self.query(keys.status_key(prefix), None, ServerStatus, wait=30)
+
+    def query(self, key: str, payload, kind, wait: float = 5.0):
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline:
+            data = encode(payload) if payload is not None else None
+            for reply in self.session.get(key, payload=data, timeout=min(2.0, wait)):
+                if reply.ok is not None:
+                    return decode(reply.ok.payload.to_bytes(), kind)
+                raise WallsimError(key, reply.err.payload.to_bytes().decode("utf-8", "replace"))
+        raise WallsimError(key, "no reply from the lockstep server")
+
+    def close(self) -> None:
+        if self.session is not None:
+            self.session.close()
+        _stop(self.process)
+        self.log.close()
+
+
+def run_zenoh(spec: EpisodeSpec, server: LockstepServer, log_path: Path,
+              description: Path | None, params: Path | None) -> EpisodeRecord:
+    """One episode: reset the lockstep server, start a real robot process, record."""
+    p = server.prefix
+    server.query(keys.reset_key(p), ResetRequest(seed=spec.seed), ServerStatus)
+    record = EpisodeRecord(spec)
+    samples: queue.SimpleQueue = queue.SimpleQueue()
+    lock = threading.Lock()
+    within = spec.duration + 1e-9
+
+    def on_odom(sample) -> None:
+        samples.put(decode(sample.payload.to_bytes(), Odometry))
+
+    def on_state(sample) -> None:
+        message = decode(sample.payload.to_bytes(), RobotState)
+        if message.stamp > within:
+            return
+        with lock:
+            if message.tracked_sonar is not None and record.found_wall_at is None:
+                record.found_wall_at = message.stamp
+            if message.behaviour == "lost":
+                record.tracking_losses += 1
+
+    def on_collision(sample) -> None:
+        event = decode(sample.payload.to_bytes(), Collision)
+        if event.stamp <= within:
+            with lock:
+                record.collisions += 1
+
+    session = server.session
+    subscribers = [
+        session.declare_subscriber(keys.odom_key(p, EPISODE_ROBOT), on_odom),
+        session.declare_subscriber(keys.state_key(p, EPISODE_ROBOT), on_state),
+        session.declare_subscriber(keys.collision_key(p, EPISODE_ROBOT), on_collision),
+    ]
+    argv = ["robot", "--id", EPISODE_ROBOT, "-e", server.endpoint, "--seed", str(spec.seed),
+            "--prefix", p]
+    if spec.region is not None:
+        argv += ["--x-range", *map(repr, spec.region.x), "--y-range", *map(repr, spec.region.y)]
+    if description is not None:
+        argv += ["--description", str(description)]
+    if params is not None:
+        argv += ["--params", str(params)]
+    with open(log_path, "ab") as log:
+        robot = _start(argv, log)
+        try:
+            while True:
+                try:
+                    odom = samples.get(timeout=30)
+                except queue.Empty:
+                    raise WallsimError(log_path, "the robot stopped answering") from None
+                if odom.seq == 0:
+                    record.start = (odom.x, odom.y, odom.theta)
+                if odom.stamp > within:
+                    break  # the answers to the last tick (its state) came before this
+                record.t.append(odom.stamp)
+                record.xy.append((odom.x, odom.y))
+        finally:
+            _stop(robot)
+            for subscriber in subscribers:
+                subscriber.undeclare()
+    record.tracked = _tracked_at(record)
+    return record
+
+
+def _tracked_at(record: EpisodeRecord) -> list[bool]:
+    """Whether the controller was following at each sample (from its first find on)."""
+    if record.found_wall_at is None:
+        return [False] * len(record.t)
+    return [t >= record.found_wall_at for t in record.t]
+
+
+def _start(argv: list[str], log) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "common.cli", *argv], cwd=PROJECT_ROOT,
+                            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+
+def _stop(child: subprocess.Popen, timeout: float = 5.0) -> None:
+    if child.poll() is None:
+        child.send_signal(signal.SIGTERM)
+        try:
+            child.wait(timeout)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+
+
+def as_arrays(record: EpisodeRecord) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return (np.asarray(record.t, float), np.asarray(record.xy, float).reshape(-1, 2),
+            np.asarray(record.tracked, bool))
+
+
+def start_pose(record: EpisodeRecord) -> dict:
+    if record.start is None:
+        return {"x": math.nan, "y": math.nan, "theta": math.nan}
+    x, y, theta = record.start
+    return {"x": x, "y": y, "theta": theta}

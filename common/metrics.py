@@ -1,0 +1,270 @@
+"""Per-episode metrics of a wall-following run, from the TRUE trajectory and the map geometry.
+
+Plain NumPy (no Zenoh, no engine): the evaluation harness records the robot's true pose at a
+fixed rate and the controller's own counters, and this module turns them into numbers:
+
+* which wall the robot followed: the wall nearest to it most often once it had found one
+  (``WorldMap.wall_ids`` / ``wall_names`` say which segments make up each wall);
+* how well it kept to the paper's distances from THAT wall: the fraction of samples within the
+  band [minRange, maxRange] and within the limits [minLimit, maxLimit] (both ends included),
+  and the mean absolute error from the band's middle;
+* how far it went round it (laps: net angle swept about the wall's centroid / 2 pi), how far
+  it travelled, and whether the episode succeeded.
+
+Distances are from the robot's centre (its true position) to the nearest point of the wall's
+segments, not the sonar readings the controller acts on. Time fractions are fractions of
+samples: the harness samples at a fixed rate, so they are fractions of time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+CHUNK_ELEMENTS = 1 << 20  # points x segments per distance block (a few 8 MB arrays)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The wall follower's distance thresholds, in metres."""
+
+    min_limit: float
+    min_range: float
+    max_range: float
+    max_limit: float
+
+    def __post_init__(self) -> None:
+        values = (self.min_limit, self.min_range, self.max_range, self.max_limit)
+        if not all(math.isfinite(v) for v in values) or not (
+            0 <= self.min_limit <= self.min_range <= self.max_range <= self.max_limit
+        ):
+            raise ValueError(
+                "Limits: expected 0 <= min_limit <= min_range <= max_range <= max_limit,"
+                f" got {values}"
+            )
+
+    @classmethod
+    def for_range(
+        cls, max_range: float, fractions: Sequence[float] = (1 / 8, 2 / 8, 4 / 8, 7 / 8)
+    ) -> Limits:
+        """The paper's thresholds for a sonar of range ``max_range``: R/8, R/4, R/2, 7R/8."""
+        if len(fractions) != 4:
+            raise ValueError(f"fractions: expected 4 numbers, got {len(fractions)}")
+        return cls(*(float(max_range) * float(f) for f in fractions))
+
+    @property
+    def target(self) -> float:
+        """The middle of the band, (min_range + max_range) / 2."""
+        return (self.min_range + self.max_range) / 2
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """An episode's true positions, sampled at a fixed rate."""
+
+    t: np.ndarray  # (K,) simulated seconds from the episode's start, non-decreasing
+    xy: np.ndarray  # (K, 2) true positions in the map frame
+    tracked: np.ndarray | None = None  # (K,) bool: the controller was following a wall
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.t, dtype=np.float64).reshape(-1)
+        xy = np.asarray(self.xy, dtype=np.float64)
+        if xy.size == 0:
+            xy = xy.reshape(0, 2)
+        if xy.shape != (len(t), 2):
+            raise ValueError(f"xy: expected shape ({len(t)}, 2), got {xy.shape}")
+        if np.any(np.diff(t) < 0):
+            raise ValueError("t: expected non-decreasing times")
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "xy", xy)
+        if self.tracked is not None:
+            tracked = np.asarray(self.tracked, dtype=bool).reshape(-1)
+            if tracked.shape != t.shape:
+                raise ValueError(f"tracked: expected {len(t)} flags, got {tracked.size}")
+            object.__setattr__(self, "tracked", tracked)
+
+
+@dataclass(frozen=True)
+class EpisodeMetrics:
+    found_wall_at: float | None  # s: when the controller first followed a wall
+    wall: str | None  # the name of the wall it followed
+    time_in_band: float | None  # fraction of samples after found within [min_range, max_range]
+    time_in_limits: float | None  # ... within [min_limit, max_limit]
+    mean_abs_error: float | None  # m: mean |distance - (min_range + max_range) / 2| after found
+    tracking_losses: int  # the controller's count, passed through
+    laps: float  # |net angle swept about the followed wall's centroid| / 2 pi, after found
+    distance_travelled: float  # m, over the whole trajectory
+    collisions: int  # passed through
+    success: bool  # found a wall, no collisions, time_in_limits >= the threshold
+
+
+# --- geometry ----------------------------------------------------------------------------
+
+
+def distances_to_walls(xy: np.ndarray, world_map) -> np.ndarray:
+    """(K, W): the distance from each point to each wall of ``world_map`` (the minimum over
+    that wall's segments; inf for a wall without segments). Vectorised in blocks of points
+    so memory stays bounded whatever K and the segment count."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    segments = np.asarray(world_map.segments, dtype=np.float64).reshape(-1, 4)
+    ids = np.asarray(world_map.wall_ids)
+    out = np.full((len(xy), len(world_map.wall_names)), np.inf)
+    if len(segments) == 0 or len(xy) == 0:
+        return out
+    order = np.argsort(ids, kind="stable")  # each wall's segments side by side
+    segments, ids = segments[order], ids[order]
+    present = np.unique(ids)
+    starts = np.searchsorted(ids, present)
+    rows = max(1, CHUNK_ELEMENTS // len(segments))
+    for lo in range(0, len(xy), rows):
+        block = _point_segment_distances(xy[lo : lo + rows], segments)
+        out[lo : lo + rows, present] = np.minimum.reduceat(block, starts, axis=1)
+    return out
+
+
+def _point_segment_distances(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """(K, N) distances from each point to each segment (a zero-length one is a point)."""
+    a, ab = segments[:, :2], segments[:, 2:] - segments[:, :2]
+    length2 = np.einsum("ij,ij->i", ab, ab)
+    ap = points[:, None, :] - a[None, :, :]  # (K, N, 2)
+    along = np.einsum("knj,nj->kn", ap, ab)
+    t = np.divide(along, length2, out=np.zeros_like(along), where=length2 > 0)
+    np.clip(t, 0.0, 1.0, out=t)
+    off = ap - t[..., None] * ab
+    return np.hypot(off[..., 0], off[..., 1])
+
+
+def followed_wall(dist_kw: np.ndarray, after_mask: np.ndarray) -> int | None:
+    """The wall nearest to the robot in the most samples where ``after_mask`` holds (ties:
+    the lower wall id); None when no sample qualifies or the map has no walls."""
+    dist_kw = np.asarray(dist_kw, dtype=np.float64)
+    after = np.asarray(after_mask, dtype=bool).reshape(-1)
+    if dist_kw.ndim != 2 or dist_kw.shape[0] != after.size:
+        raise ValueError(f"after_mask: expected {dist_kw.shape[0]} flags, got {after.size}")
+    if dist_kw.shape[1] == 0 or not after.any():
+        return None
+    nearest = np.argmin(dist_kw[after], axis=1)
+    return int(np.argmax(np.bincount(nearest, minlength=dist_kw.shape[1])))
+
+
+def laps_about(xy: np.ndarray, centre) -> float:
+    """|net angle swept about ``centre``| / 2 pi, the bearing unwrapped sample to sample
+    (so samples must be dense enough that the bearing moves less than pi between two).
+    A back-and-forth nets out; fewer than two points give 0."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if len(xy) < 2:
+        return 0.0
+    cx, cy = centre
+    bearing = np.unwrap(np.arctan2(xy[:, 1] - cy, xy[:, 0] - cx))
+    return float(abs(bearing[-1] - bearing[0]) / (2 * math.pi))
+
+
+def wall_centroid(world_map, wall: int) -> tuple[float, float]:
+    """The centroid of wall ``wall`` as a set of lines: its segments' midpoints weighted by
+    length (shapely's centroid of the same lines); the mean endpoint if all are points."""
+    segments = np.asarray(world_map.segments, dtype=np.float64).reshape(-1, 4)
+    mine = segments[np.asarray(world_map.wall_ids) == wall]
+    if len(mine) == 0:
+        raise ValueError(f"wall {wall} has no segments")
+    lengths = np.hypot(mine[:, 2] - mine[:, 0], mine[:, 3] - mine[:, 1])
+    mid = (mine[:, :2] + mine[:, 2:]) / 2
+    if lengths.sum() > 0:
+        cx, cy = (mid * lengths[:, None]).sum(axis=0) / lengths.sum()
+    else:
+        cx, cy = mid.mean(axis=0)
+    return float(cx), float(cy)
+
+
+# --- one episode, many episodes ----------------------------------------------------------
+
+
+def episode_metrics(
+    traj: Trajectory,
+    world_map,
+    limits: Limits,
+    *,
+    collisions: int,
+    tracking_losses: int,
+    found_wall_at: float | None = None,
+    success_threshold: float = 0.95,
+) -> EpisodeMetrics:
+    """The metrics of one episode.
+
+    The wall counts as found at ``found_wall_at`` when given (the controller's own time,
+    relative to the episode start like ``traj.t``), else at the first sample where
+    ``traj.tracked`` is true, else never. Everything "after found" uses the samples with
+    t >= found; if there are none, the wall and the fractions are None and laps 0.
+    """
+    t, xy = traj.t, traj.xy
+    steps = np.diff(xy, axis=0)
+    travelled = float(np.hypot(steps[:, 0], steps[:, 1]).sum()) if len(xy) > 1 else 0.0
+    found = found_wall_at
+    if found is None and traj.tracked is not None and traj.tracked.any():
+        found = float(t[np.argmax(traj.tracked)])
+    wall = band = within = error = None
+    laps = 0.0
+    if found is not None:
+        found = float(found)
+        after = t >= found
+        if after.any():
+            dist = distances_to_walls(xy[after], world_map)
+            index = followed_wall(dist, np.ones(len(dist), dtype=bool))
+            if index is not None and np.isfinite(dist[:, index]).all():
+                d = dist[:, index]
+                wall = world_map.wall_names[index]
+                band = _fraction((d >= limits.min_range) & (d <= limits.max_range))
+                within = _fraction((d >= limits.min_limit) & (d <= limits.max_limit))
+                error = float(np.mean(np.abs(d - limits.target)))
+                laps = laps_about(xy[after], wall_centroid(world_map, index))
+    success = (
+        found is not None
+        and collisions == 0
+        and within is not None
+        and within >= success_threshold
+    )
+    return EpisodeMetrics(
+        found_wall_at=found,
+        wall=wall,
+        time_in_band=band,
+        time_in_limits=within,
+        mean_abs_error=error,
+        tracking_losses=int(tracking_losses),
+        laps=laps,
+        distance_travelled=travelled,
+        collisions=int(collisions),
+        success=bool(success),
+    )
+
+
+def _fraction(flags: np.ndarray) -> float:
+    return float(np.count_nonzero(flags) / flags.size)
+
+
+def summarize(episodes: Sequence[EpisodeMetrics]) -> dict:
+    """Totals and medians over episodes; a median is over the episodes where the metric is
+    defined (None if it is defined in none), success_rate None for no episodes."""
+    episodes = list(episodes)
+    count = len(episodes)
+
+    def median(name: str) -> float | None:
+        values = [getattr(e, name) for e in episodes if getattr(e, name) is not None]
+        return float(np.median(values)) if values else None
+
+    walls = Counter(e.wall for e in episodes if e.wall is not None)
+    return {
+        "episodes": count,
+        "success_rate": sum(e.success for e in episodes) / count if count else None,
+        "collisions": sum(e.collisions for e in episodes),
+        "median_found_wall_at": median("found_wall_at"),
+        "median_time_in_band": median("time_in_band"),
+        "median_time_in_limits": median("time_in_limits"),
+        "median_mean_abs_error": median("mean_abs_error"),
+        "tracking_losses": sum(e.tracking_losses for e in episodes),
+        "median_laps": median("laps"),
+        "median_distance_travelled": median("distance_travelled"),
+        "walls": dict(sorted(walls.items())),
+    }
