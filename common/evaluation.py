@@ -67,13 +67,15 @@ def run_inproc(spec: EpisodeSpec, world_map, description: RobotDescription, para
     while world.sim_time < spec.duration - 1e-9:
         result = world.step(world.tick_dt * world.ticks_to_next_sensor())
         record.collisions += sum(e.stamp <= spec.duration + 1e-9 for e in result.collisions)
-        if not result.readings or result.sim_time > spec.duration + 1e-9:
-            continue
-        for reading in result.readings:
-            latest[reading.sensor.name] = (reading.stamp, reading.range)
-        x, y, _ = world.poses()[0]
+        if result.sim_time > spec.duration + 1e-9:
+            break
+        x, y, _ = world.poses()[0]  # a sample per sensor tick, as the lockstep odometry
         record.t.append(result.sim_time)
         record.xy.append((float(x), float(y)))
+        if not result.readings:
+            continue  # every sonar silent: the robot client has nothing to answer
+        for reading in result.readings:
+            latest[reading.sensor.name] = (reading.stamp, reading.range)
         command = controller.step(result.sim_time, fresh_readings(latest, result.sim_time,
                                                                   periods))
         world.command(EPISODE_ROBOT, command.linear, command.angular)
