@@ -1,18 +1,49 @@
-"""Vectorised ray casting of many rays against many wall segments.
+"""Ray casting of many rays against many wall segments, and point-to-wall distances.
 
-Every ray is tested against every segment in one NumPy expression (rays x segments), in
-chunks so that memory stays bounded when thousands of robots sense in the same tick.
+Every ray is tested against every segment. With numba installed (it is a dependency) the
+two kernels below are compiled loops with no temporaries; without it, the same sums run as
+NumPy expressions over (rays x segments), in chunks so that memory stays bounded when
+thousands of robots sense in the same tick. Both paths are tested against shapely.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+try:
+    import numba
+except ImportError:  # the NumPy path below is complete on its own
+    numba = None
 
 _CHUNK_CELLS = 2_000_000  # rays * segments per chunk: about 16 MB of float64 per temporary
 
 
 def cast_rays(origins: np.ndarray, directions: np.ndarray, segments: np.ndarray,
               max_distance: float | np.ndarray = np.inf) -> np.ndarray:
+    """Distance along each ray to the nearest segment, +inf where nothing is hit (see
+    ``cast_rays_numpy``)."""
+    if _compiled is None:
+        return cast_rays_numpy(origins, directions, segments, max_distance)
+    origins = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 2)
+    directions = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 2)
+    segments = np.ascontiguousarray(segments, dtype=np.float64).reshape(-1, 4)
+    limit = np.broadcast_to(np.asarray(max_distance, dtype=np.float64), (len(origins),))
+    return _compiled["cast"](origins, directions, segments, np.ascontiguousarray(limit))
+
+
+def point_segment_distance(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """Distance from each point (K, 2) to its nearest segment (M, 4); +inf without segments."""
+    if _compiled is None:
+        return point_segment_distance_numpy(points, segments)
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+    segments = np.ascontiguousarray(segments, dtype=np.float64).reshape(-1, 4)
+    return _compiled["distance"](points, segments)
+
+
+def cast_rays_numpy(origins: np.ndarray, directions: np.ndarray, segments: np.ndarray,
+                    max_distance: float | np.ndarray = np.inf) -> np.ndarray:
     """Distance along each ray to the nearest segment, +inf where nothing is hit.
 
     origins, directions: (K, 2), directions of unit length; segments: (M, 4) x1, y1, x2, y2.
@@ -46,7 +77,7 @@ def cast_rays(origins: np.ndarray, directions: np.ndarray, segments: np.ndarray,
     return result
 
 
-def point_segment_distance(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
+def point_segment_distance_numpy(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
     """Distance from each point (K, 2) to its nearest segment (M, 4); +inf without segments."""
     points = np.asarray(points, dtype=float)
     count = len(points)
@@ -66,3 +97,59 @@ def point_segment_distance(points: np.ndarray, segments: np.ndarray) -> np.ndarr
         dy = rel[..., 1] - s * edge[:, 1]
         result[lo:hi] = np.sqrt((dx * dx + dy * dy).min(axis=1))
     return result
+
+
+def _cast_kernel(origins, directions, segments, limit):
+    count, m = origins.shape[0], segments.shape[0]
+    result = np.empty(count)
+    for k in range(count):
+        ox, oy = origins[k, 0], origins[k, 1]
+        dx, dy = directions[k, 0], directions[k, 1]
+        best = math.inf
+        for j in range(m):
+            ax, ay = segments[j, 0], segments[j, 1]
+            ex, ey = segments[j, 2] - ax, segments[j, 3] - ay
+            denom = dx * ey - dy * ex
+            if denom == 0.0:
+                continue
+            qx, qy = ax - ox, ay - oy
+            t = (qx * ey - qy * ex) / denom
+            if t < 0.0 or t >= best:
+                continue
+            u = (qx * dy - qy * dx) / denom
+            if 0.0 <= u <= 1.0:
+                best = t
+        result[k] = best if best <= limit[k] else math.inf
+    return result
+
+
+def _distance_kernel(points, segments):
+    count, m = points.shape[0], segments.shape[0]
+    result = np.empty(count)
+    for k in range(count):
+        px, py = points[k, 0], points[k, 1]
+        best = math.inf
+        for j in range(m):
+            ax, ay = segments[j, 0], segments[j, 1]
+            ex, ey = segments[j, 2] - ax, segments[j, 3] - ay
+            rx, ry = px - ax, py - ay
+            length_sq = ex * ex + ey * ey
+            s = 0.0
+            if length_sq > 0.0:
+                s = min(1.0, max(0.0, (rx * ex + ry * ey) / length_sq))
+            dx, dy = rx - s * ex, ry - s * ey
+            d = dx * dx + dy * dy
+            if d < best:
+                best = d
+        result[k] = math.sqrt(best)
+    return result
+
+
+def _compile():
+    if numba is None:
+        return None
+    jit = numba.njit(cache=True, nogil=True, fastmath=False)
+    return {"cast": jit(_cast_kernel), "distance": jit(_distance_kernel)}
+
+
+_compiled = _compile()

@@ -796,3 +796,23 @@ def test_kinematic_noise_is_seeded_and_matters():
     assert run(1, 0.1) != run(2, 0.1)
     assert run(1, 0.1) != run(1, 0.0)
     assert run(1, 0.0) == run(2, 0.0)
+
+
+def test_compiled_and_numpy_kernels_agree(dd_map):
+    from server import raycast
+
+    assert raycast._compiled is not None, "numba is a dependency: the kernels must compile"
+    rng = np.random.default_rng(42)
+    xmin, ymin, xmax, ymax = dd_map.bounds
+    points = np.column_stack([rng.uniform(xmin, xmax, 2000), rng.uniform(ymin, ymax, 2000)])
+    angles = rng.uniform(-np.pi, np.pi, 2000)
+    directions = np.column_stack([np.cos(angles), np.sin(angles)])
+    segments = np.asarray(dd_map.segments)
+    for limit in (np.inf, 3.0):
+        compiled = raycast.cast_rays(points, directions, segments, limit)
+        plain = raycast.cast_rays_numpy(points, directions, segments, limit)
+        np.testing.assert_allclose(compiled, plain, rtol=0, atol=1e-9)
+        assert np.array_equal(np.isinf(compiled), np.isinf(plain))
+    np.testing.assert_allclose(raycast.point_segment_distance(points, segments),
+                               raycast.point_segment_distance_numpy(points, segments),
+                               rtol=0, atol=1e-9)
