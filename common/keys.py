@@ -66,6 +66,11 @@ def state_key(prefix: str, robot_id: str) -> str:
     return f"{robot_key(prefix, robot_id)}/state"
 
 
+def description_key(prefix: str, robot_id: str) -> str:
+    """Queryable: the robot's description (footprint, sensor mounts), for viewers."""
+    return f"{robot_key(prefix, robot_id)}/description"
+
+
 def sonar_key(prefix: str, robot_id: str, sensor: str) -> str:
     return f"{robot_key(prefix, robot_id)}/sonar/{sensor}"
 

@@ -102,6 +102,8 @@ class ServerNode:
         }
         # commands land in a queue the loop can block on (lockstep waits for answers)
         self._command_queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._descriptions = session.declare_queryable(keys.any_robot(p, "description"),
+                                                       fifo(1024))
         self._commands = session.declare_subscriber(
             keys.any_robot(p, "cmd_vel"),
             lambda sample: self._command_queue.put((str(sample.key_expr),
@@ -229,6 +231,9 @@ class ServerNode:
             while (query := queryable.try_recv()) is not None:
                 with query:
                     handler(query, key)
+        while (query := self._descriptions.try_recv()) is not None:
+            with query:
+                self._on_description(query)
 
     # ------------------------------------------------------------------ publishing
     def publish(self, result: StepResult) -> None:
@@ -294,6 +299,14 @@ class ServerNode:
 
     def _on_status(self, query: zenoh.Query, key: str) -> None:
         query.reply(key, encode(self._status()))
+
+    def _on_description(self, query: zenoh.Query) -> None:
+        """``P/robots/<id>/description``: one reply per robot the query's key names."""
+        asked = zenoh.KeyExpr(str(query.key_expr))
+        for robot_id in self.world.robot_ids:
+            key = keys.description_key(self.prefix, robot_id)
+            if asked.intersects(zenoh.KeyExpr(key)):
+                query.reply(key, encode(self.world.description(robot_id)))
 
     def _on_reset(self, query: zenoh.Query, key: str) -> None:
         request = self._decode_query(query, key, ResetRequest, empty_ok=True)

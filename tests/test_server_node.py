@@ -185,3 +185,14 @@ def test_an_id_with_a_trailing_newline_is_refused(server):
     _, _, session = server
     kind, data = spawn(session, id="nl\n")
     assert kind == "err" and "invalid robot id" in decode(data, Error).error
+
+
+def test_descriptions_are_served_per_robot(server):
+    _, _, session = server
+    spawned(session, id="described", description=FRONT_SONAR, pose=Pose(2.0, 2.0, 0.0))
+    kind, data = query(session, keys.description_key(P, "described"))
+    assert kind == "ok" and decode(data, RobotDescription) == FRONT_SONAR
+    replies = [r.ok for r in session.get(keys.description_key(P, "*"), timeout=5.0)]
+    assert keys.description_key(P, "described") in {str(r.key_expr) for r in replies}
+    assert query(session, keys.description_key(P, "nobody"), timeout=1.0) is None
+    query(session, keys.delete_key(P), DeleteRequest("described"))
