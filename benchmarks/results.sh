@@ -19,3 +19,7 @@ $W eval --map maps/d_small.yaml --episodes 100 --duration 600 --seed 1 --jobs "$
 $W eval --map maps/dd.yaml --episodes 100 --duration 600 --seed 1 --jobs "$JOBS" --quiet \
   --fault left:silent@30 --json $OUT/dd_silent_left.json --plot $OUT/dd_silent_left.png \
   > $OUT/dd_silent_left.txt
+# Beyond the paper: the same D map with the guard layer (the untracked sonar may stop a bump)
+$W eval --map maps/d.yaml --episodes 100 --duration 600 --seed 1 --jobs "$JOBS" --quiet \
+  --params robot/params/wall_follower_guarded.yaml --json $OUT/d_guarded.json \
+  --plot $OUT/d_guarded.png > $OUT/d_guarded.txt

@@ -6,6 +6,7 @@ subsumes every layer below it. A proposal may also change the controller's state
 tracking a sonar, or give the wall up); that state is explicit in ``ControllerState``.
 
 Layers, highest priority first:
+    guard       -- beyond the paper, off by default: the untracked sonar too close: turn away;
     too_close (a), close (b), band (c), far (d)
         -- following: only the tracked sonar's reading matters;
     lost        -- following, but too far or out of range for ``lost_after`` on end: the
@@ -69,6 +70,8 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     search_start_linear: float = 0.1  # m/s, the search's first velocity
     search_acceleration: float = 0.1  # m/s^2, how fast the search speeds up
     lost_after: float = 12.0      # s too far / out of range before the wall is given up
+    # Beyond the paper (off by default): the untracked sonar may still veto a collision
+    guard: bool = False
     # thresholds as fractions of the tracked sonar's max range R (the paper's R/8 ... 7R/8)
     min_limit: float = 1 / 8
     min_range: float = 2 / 8
@@ -199,6 +202,28 @@ class ZoneBehaviour(Behaviour):
         return self.params.angular
 
 
+class Guard(Behaviour):
+    """Beyond the paper (``guard: true``): the sonar the paper ignores may still stop a bump.
+
+    Following, if the untracked sonar reads closer than its minLimit (or -inf), stop and
+    turn away from it. The paper's robot ignores that sonar, and can drive into a wall that
+    only it sees (a concave corner approached at a bad angle: see docs/results.md).
+    """
+
+    name = "guard"
+
+    def propose(self, percept: Percept) -> Proposal | None:
+        state = percept.state
+        if not self.params.guard or state.mode is not Mode.FOLLOWING:
+            return None
+        for name, sonar in percept.sonars.items():
+            if name == state.tracked:
+                continue
+            if percept.thresholds[name].zone(percept.readings.get(name)) is Zone.TOO_CLOSE:
+                return Proposal(self.name, Command(0.0, -sonar.side * self.params.angular))
+        return None
+
+
 class TooClose(ZoneBehaviour):
     # (a) The paper stops the linear velocity. Stopping the turn as well would freeze the
     # robot for ever (its reading could not change), so it keeps turning away from the wall.
@@ -312,7 +337,7 @@ class Search(Behaviour):
 
 
 LAYERS: tuple[type[Behaviour], ...] = (  # highest priority first
-    TooClose, Close, Band, Far, Lost, TooFar, OutOfRange, FoundWall, Search)
+    Guard, TooClose, Close, Band, Far, Lost, TooFar, OutOfRange, FoundWall, Search)
 
 
 def arbitrate(proposals: Sequence[Proposal | None]) -> Proposal:

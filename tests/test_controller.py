@@ -16,6 +16,7 @@ import pytest
 from common.description import load_description
 from common.errors import WallsimError
 from robot.controller import (
+    Guard,
     LAYERS,
     PARAMS_FILE,
     Band,
@@ -326,7 +327,8 @@ def test_zone_layers_abstain_when_searching():
 
 
 def test_layer_order():
-    assert LAYERS == (TooClose, Close, Band, Far, Lost, TooFar, OutOfRange, FoundWall, Search)
+    assert LAYERS == (Guard, TooClose, Close, Band, Far, Lost, TooFar, OutOfRange, FoundWall,
+                      Search)
     zones = [TooClose, Close, Band, Far, TooFar]
     i = LAYERS.index
     assert i(TooClose) < i(Close) < i(Band) < i(Far) < i(Lost) < i(TooFar) < i(OutOfRange)
@@ -518,3 +520,23 @@ def test_sonar_side_follows_the_mount_angle():
 def test_a_follower_needs_a_sonar():
     with pytest.raises(ValueError):
         WallFollower([])
+
+
+# --------------------------------------------------------------------------- guard (beyond)
+
+def test_the_paper_ignores_the_other_sonar_even_when_it_is_about_to_bump():
+    wf = following("left")  # guard is off by default: the paper's robot
+    command = wf.step(0.1, {"left": 1.0, "right": -INF})
+    assert command == Command(PARAMS.fast_linear, 0.0) and wf.state.behaviour == "band"
+
+
+@pytest.mark.parametrize("tracked, other, away", [("left", "right", +1), ("right", "left", -1)])
+def test_guard_turns_away_from_the_untracked_sonar_that_reads_too_close(tracked, other, away):
+    params = ControllerParams(**{**msgspec.structs.asdict(PARAMS), "guard": True})
+    wf = following(tracked, params)
+    for reading in (-INF, 0.3):  # -inf, and below minLimit (0.375 for R = 3)
+        command = wf.step(0.1, {tracked: 1.0, other: reading})
+        assert wf.state.behaviour == "guard" and wf.state.tracked == tracked
+        assert command == Command(0.0, away * params.angular)
+    command = wf.step(0.2, {tracked: 1.0, other: 0.375})  # exactly minLimit: no veto
+    assert wf.state.behaviour == "band"

@@ -13,3 +13,4 @@ min_limit: 0.125          # R/8
 min_range: 0.25           # R/4
 max_range: 0.5            # R/2
 max_limit: 0.875          # 7R/8
+guard: false              # beyond the paper: let the untracked sonar stop a bump (true/false)
