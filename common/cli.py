@@ -19,6 +19,7 @@ COMMANDS = {
     "demo": ("common.demo", "start a server and N robots, watch them, summarise"),
     "eval": ("common.eval_cli", "measure the wall follower over many random starts"),
     "map": ("common.map_tools", "inspect and convert maps"),
+    "router": ("common.router", "run a plain Zenoh router (for sites without zenohd)"),
 }
 
 
