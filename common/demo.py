@@ -27,7 +27,7 @@ from common import keys
 from common.errors import WallsimError
 from common.maps import load_map
 from common.messages import Clock, Collision, Odometry, Range, RobotState, ServerStatus, decode
-from common.zconfig import make_config
+from common.zconfig import add_zenoh_arguments, make_config
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_MAP = "maps/dd.yaml"
@@ -183,9 +183,10 @@ class Processes:
         return child
 
     def stop(self, timeout: float = 3.0) -> None:
-        robots = [c for c in self.children if c[0] != "server"]
+        robots = [c for c in self.children if c[0] not in ("server", "viewer")]
+        viewers = [c for c in self.children if c[0] == "viewer"]
         servers = [c for c in self.children if c[0] == "server"]
-        for group in (robots, servers):
+        for group in (robots, viewers, servers):
             for _, child in group:
                 if child.poll() is None:
                     child.send_signal(signal.SIGTERM)
@@ -207,10 +208,13 @@ def add_arguments(parser) -> None:
     parser.add_argument("--realtime-factor", type=float, default=1.0, metavar="F")
     parser.add_argument("--json", default=None, metavar="OUT", help="write the summary as JSON")
     parser.add_argument("--headless", action="store_true", help="no viewer")
+    parser.add_argument("--http", default="127.0.0.1:8000", metavar="HOST:PORT",
+                        help="where the viewer serves its page (default %(default)s)")
     parser.add_argument("--prefix", default=keys.DEFAULT_PREFIX)
-    parser.add_argument("--listen", default=None, metavar="EP",
-                        help="the server's endpoint (default: a free port on 127.0.0.1)")
     parser.add_argument("--log-dir", default=None, help="where the processes' logs go")
+    # Zenoh's flags go to the server; the robots and the viewer connect to its first
+    # listen endpoint (by default a free port on 127.0.0.1)
+    add_zenoh_arguments(parser, default_mode="router")
 
 
 def _validate(args) -> Path:
@@ -227,7 +231,8 @@ def _validate(args) -> Path:
 
 def run(args) -> int:
     map_path = _validate(args)
-    endpoint = args.listen or f"tcp/127.0.0.1:{free_port()}"
+    listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
+    endpoint = listen[0].replace("/0.0.0.0:", "/127.0.0.1:").replace("/[::]:", "/[::1]:")
     log_dir = Path(args.log_dir or tempfile.mkdtemp(prefix="wallsim-demo-"))
     log_dir.mkdir(parents=True, exist_ok=True)
     robot_ids = [f"robot{i}" for i in range(args.robots)]
@@ -237,17 +242,23 @@ def run(args) -> int:
     children = Processes(log_dir)
     session = None
     try:
-        children.start("server", ["server", "--map", str(map_path), "-l", endpoint,
+        children.start("server", ["server", "--map", str(map_path),
                                   "--realtime-factor", str(args.realtime_factor),
-                                  "--seed", str(args.seed), "--prefix", args.prefix])
+                                  "--seed", str(args.seed), "--prefix", args.prefix,
+                                  *_zenoh_flags(args, listen)])
         session = _connect(endpoint, args.prefix, stop)
         watcher = Watcher(session, args.prefix, robot_ids)
         for i, robot_id in enumerate(robot_ids):
             children.start(robot_id, ["robot", "--id", robot_id, "-e", endpoint,
                                       "--seed", str(args.seed * 1000 + i),
                                       "--prefix", args.prefix])
+        if not args.headless:
+            children.start("viewer", ["view", "-e", endpoint, "--http", args.http,
+                                      "--prefix", args.prefix])
         print(f"wallsim demo: map {map_path}, {args.robots} robots, endpoint {endpoint}, "
               f"logs in {log_dir}", flush=True)
+        if not args.headless:
+            print(f"wallsim demo: the viewer is at http://{args.http}/", flush=True)
         _watch(watcher, children, args.duration, stop)
     finally:
         children.stop()
@@ -259,6 +270,19 @@ def run(args) -> int:
         report = {"map": str(args.map), "duration": round(watcher.sim_time, 3), "robots": robots}
         Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
     return 0
+
+
+def _zenoh_flags(args, listen: list[str]) -> list[str]:
+    flags = ["-m", args.mode or "router"]
+    for endpoint in listen:
+        flags += ["-l", endpoint]
+    for endpoint in args.connect or []:
+        flags += ["-e", endpoint]
+    if args.config:
+        flags += ["-c", args.config]
+    flags.append("--multicast-scouting" if args.multicast_scouting else
+                 "--no-multicast-scouting")
+    return flags
 
 
 def _connect(endpoint: str, prefix: str, stop: threading.Event,
