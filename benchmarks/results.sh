@@ -23,3 +23,6 @@ $W eval --map maps/dd.yaml --episodes 100 --duration 600 --seed 1 --jobs "$JOBS"
 $W eval --map maps/d.yaml --episodes 100 --duration 600 --seed 1 --jobs "$JOBS" --quiet \
   --params robot/params/wall_follower_guarded.yaml --json $OUT/d_guarded.json \
   --plot $OUT/d_guarded.png > $OUT/d_guarded.txt
+$W eval --map maps/dd.yaml --episodes 100 --duration 600 --seed 1 --jobs "$JOBS" --quiet \
+  --params robot/params/wall_follower_guarded.yaml --json $OUT/dd_guarded.json \
+  --plot $OUT/dd_guarded.png > $OUT/dd_guarded.txt
