@@ -20,6 +20,7 @@ COMMANDS = {
     "eval": ("common.eval_cli", "measure the wall follower over many random starts"),
     "map": ("common.map_tools", "inspect and convert maps"),
     "router": ("common.router", "run a plain Zenoh router (for sites without zenohd)"),
+    "view": ("common.viewer.node", "watch a simulation in the browser (or --snapshot a PNG)"),
 }
 
 

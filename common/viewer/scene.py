@@ -1,0 +1,442 @@
+"""The viewer's world model: what the simulator last said, kept thread-safe.
+
+Zenoh callbacks call the ``on_*`` methods with a payload; each decodes it (msgspec, the
+types of common.messages), checks that every number is finite, and stores it under one lock.
+A payload that does not decode, or carries NaN or an infinity where none belongs, is counted
+in ``bad_payloads`` and dropped; nothing here ever raises on bad input.
+
+The robot list comes from ``P/server/status`` (see ``apply_status``): robots it does not list
+are dropped, even if their odometry still arrives. ``frame()`` turns the state into the FRAME
+dict of common/viewer/INTERFACE.md, JSON-safe (no NaN or infinity: ``null`` plus flags).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+
+import msgspec
+
+from common import keys
+from common.messages import (Clock, Collision, MapInfo, Odometry, Range, RobotDescription,
+                             RobotState, ServerStatus, decode)
+
+SERVER_FRESH = 3.0        # s: the simulator counts as up if its status answered this recently
+DEFAULT_RADIUS = 0.2      # m: RobotDescription's default, shown until the description arrives
+DESCRIPTION_TRIES = 3     # queries for one robot's description before settling for defaults
+MAX_RECORDS = 20000       # robots not (yet) listed are kept at most up to this many
+_finite = math.isfinite
+
+
+class RobotView:
+    """One robot, as the viewer knows it."""
+
+    __slots__ = ("id", "x", "y", "theta", "linear", "angular", "stamp", "radius", "sonars",
+                 "readings", "behaviour", "tracked_sonar", "zone", "collisions", "listed",
+                 "added_at", "description_tries", "described", "dirty", "fragment")
+
+    def __init__(self, robot_id: str):
+        self.id = robot_id
+        self.x = self.y = self.theta = self.linear = self.angular = 0.0
+        self.stamp: float | None = None          # odometry stamp; None: no pose yet
+        self.radius = DEFAULT_RADIUS
+        self.sonars: list[tuple[str, str]] = []  # (name, the static JSON head of its entry)
+        self.readings: dict[str, float] = {}     # sensor name -> latest range (may be +-inf)
+        self.behaviour: str | None = None
+        self.tracked_sonar: str | None = None
+        self.zone: str | None = None
+        self.collisions = 0
+        self.listed = False         # named by the latest status (or spawned by the viewer)
+        self.added_at = 0.0         # monotonic time it was listed
+        self.description_tries = 0
+        self.described = False
+        self.dirty = True           # changed since its JSON fragment was made
+        self.fragment: str | None = None
+
+
+def map_dict(info: MapInfo) -> dict:
+    return {"name": info.name, "bounds": [float(v) for v in info.bounds],
+            "segments": [[float(v) for v in s] for s in info.segments]}
+
+
+def _num(value: float) -> str:
+    """A finite float as a JSON number, to 0.1 mm / 0.1 mrad (keeps frames small)."""
+    return "%.4f" % value if _finite(value) else "null"
+
+
+def _static(value: float) -> str:
+    """A finite float that is made into JSON once (descriptions): the shortest form."""
+    return repr(round(value, 4))
+
+
+def _text(value: str | None) -> str:
+    return "null" if value is None else json.dumps(value)
+
+
+def _sonar_head(s) -> str:
+    """The part of a sonar's FRAME entry that its description fixes, as open JSON."""
+    return ('{"name":%s,"mount":[%s,%s,%s],"fov":%s,"min_range":%s,"max_range":%s,'
+            % (json.dumps(s.name), _static(s.pose.x), _static(s.pose.y),
+               _static(s.pose.theta), _static(s.field_of_view), _static(s.min_range),
+               _static(s.max_range)))
+
+
+_NO_READING = '"range":null,"hit":false,"too_close":false}'
+_NO_RETURN = _NO_READING                         # +inf: nothing within max_range
+_TOO_CLOSE = '"range":null,"hit":false,"too_close":true}'   # -inf: closer than min_range
+
+
+def _robot_json(r: RobotView) -> str:
+    sonars = []
+    readings = r.readings
+    for name, head in r.sonars:
+        value = readings.get(name)
+        if value is None:
+            sonars.append(head + _NO_READING)
+        elif _finite(value):
+            sonars.append('%s"range":%.4f,"hit":true,"too_close":false}' % (head, value))
+        else:
+            sonars.append(head + (_TOO_CLOSE if value < 0 else _NO_RETURN))
+    # ids are valid robot ids ([A-Za-z0-9_.-]): nothing to escape
+    return ('{"id":"%s","x":%.4f,"y":%.4f,"theta":%.4f,"linear":%.4f,"angular":%.4f,'
+            '"radius":%s,"stamp":%.4f,"behaviour":%s,"tracked_sonar":%s,"zone":%s,'
+            '"collisions":%d,"sonars":[%s]}'
+            % (r.id, r.x, r.y, r.theta, r.linear, r.angular, _static(r.radius), r.stamp,
+               _text(r.behaviour), _text(r.tracked_sonar), _text(r.zone), r.collisions,
+               ",".join(sonars)))
+
+
+class Scene:
+    """Thread-safe: callbacks, the status poller, HTTP handlers and the frame publisher."""
+
+    def __init__(self, prefix: str = keys.DEFAULT_PREFIX, clock=time.monotonic):
+        self.prefix = prefix
+        self._clock = clock
+        self.lock = threading.Lock()
+        self.changed = threading.Event()   # set on every change; the publisher clears it
+        self.robots: dict[str, RobotView] = {}   # every record; listed ones in status order
+        self.sim_time = 0.0
+        self.realtime_factor = 0.0
+        self.map: dict | None = None
+        self.map_version = 0
+        self.map_listeners: list = []  # called with the new map dict (SSE: at once)
+        self.map_name_reported: str | None = None  # the map name in the latest status
+        self.need_map = True           # query P/map (at start, and after a restart)
+        self.status_ok_at: float | None = None
+        self.bad_payloads = 0
+        self.restarts = 0              # times a server restart (or reset) was detected
+        self._last_status_time: float | None = None
+        self._last_clock_time: float | None = None
+        self._deleted_at: dict[str, float] = {}   # ids the viewer deleted, and when
+        self._server_flag = False
+        self._seq = 0
+
+    # ------------------------------------------------------------------ helpers
+    def _bad(self) -> None:
+        with self.lock:
+            self.bad_payloads += 1
+
+    def _decode(self, data: bytes, kind):
+        try:
+            return decode(data, kind)
+        except (msgspec.DecodeError, TypeError, ValueError):
+            self._bad()
+            return None
+
+    def _mark(self) -> None:
+        self.changed.set()
+
+    def _record(self, robot_id: str | None) -> RobotView | None:
+        """The robot's record (call with the lock held); created unlisted if new."""
+        robot = self.robots.get(robot_id)
+        if robot is None and robot_id is not None and keys.valid_robot_id(robot_id) \
+                and len(self.robots) < MAX_RECORDS:
+            robot = self.robots[robot_id] = RobotView(robot_id)
+        return robot
+
+    # ------------------------------------------------------------------ streams (callbacks)
+    def on_odom(self, robot_id: str | None, data: bytes) -> None:
+        odom = self._decode(data, Odometry)
+        if odom is None:
+            return
+        if not (_finite(odom.x) and _finite(odom.y) and _finite(odom.theta)
+                and _finite(odom.linear) and _finite(odom.angular) and _finite(odom.stamp)):
+            self._bad()
+            return
+        with self.lock:
+            robot = self._record(robot_id)
+            if robot is None:
+                return
+            robot.x, robot.y, robot.theta = odom.x, odom.y, odom.theta
+            robot.linear, robot.angular, robot.stamp = odom.linear, odom.angular, odom.stamp
+            robot.dirty = True
+            listed = robot.listed
+        if listed:
+            self._mark()
+
+    def on_sonar(self, robot_id: str | None, sensor: str, data: bytes) -> None:
+        reading = self._decode(data, Range)
+        if reading is None:
+            return
+        if math.isnan(reading.range) or not _finite(reading.stamp):
+            self._bad()
+            return
+        with self.lock:
+            robot = self._record(robot_id)
+            if robot is None:
+                return
+            robot.readings[sensor] = reading.range
+            robot.dirty = True
+            listed = robot.listed
+        if listed:
+            self._mark()
+
+    def on_state(self, robot_id: str | None, data: bytes) -> None:
+        state = self._decode(data, RobotState)
+        if state is None:
+            return
+        with self.lock:
+            robot = self._record(robot_id)
+            if robot is None:
+                return
+            robot.behaviour, robot.tracked_sonar = state.behaviour, state.tracked_sonar
+            robot.zone = state.zone
+            robot.dirty = True
+            listed = robot.listed
+        if listed:
+            self._mark()
+
+    def on_collision(self, robot_id: str | None, data: bytes) -> None:
+        event = self._decode(data, Collision)
+        if event is None:
+            return
+        with self.lock:
+            robot = self._record(robot_id)
+            if robot is None:
+                return
+            robot.collisions = max(robot.collisions, event.count)
+            robot.dirty = True
+            listed = robot.listed
+        if listed:
+            self._mark()
+
+    def on_clock(self, data: bytes) -> None:
+        clock = self._decode(data, Clock)
+        if clock is None:
+            return
+        if not (_finite(clock.sim_time) and _finite(clock.realtime_factor)):
+            self._bad()
+            return
+        with self.lock:
+            restarted = (self._last_clock_time is not None
+                         and clock.sim_time < self._last_clock_time)
+            if restarted:
+                self._restarted()
+            self._last_clock_time = clock.sim_time
+            # the status may have been a little ahead: never show time stepping back by it
+            self.sim_time = (clock.sim_time if restarted
+                             else max(self.sim_time, clock.sim_time))
+            self.realtime_factor = clock.realtime_factor
+        self._mark()
+
+    def _restarted(self) -> None:
+        """Simulated time went backwards: a new server (or a reset). Lock held."""
+        self.need_map = True
+        self.restarts += 1
+        for robot in self.robots.values():  # a new world: old counts mean nothing, and
+            robot.collisions, robot.dirty = 0, True   # a body of the same id may differ
+            robot.described, robot.description_tries = False, 0
+
+    # ------------------------------------------------------------------ queries (worker)
+    def apply_status(self, data: bytes, sent_at: float) -> bool:
+        """A status reply (to a query sent at monotonic ``sent_at``); False if it is bad.
+
+        Robots it does not list are dropped, unless the viewer itself spawned them after the
+        query went out; robots the viewer deleted after it went out are not brought back.
+        """
+        status = self._decode(data, ServerStatus)
+        if status is None:
+            return False
+        if not (_finite(status.sim_time) and _finite(status.realtime_factor)):
+            self._bad()
+            return False
+        now = self._clock()
+        with self.lock:
+            restarted = ((self._last_status_time is not None
+                          and status.sim_time < self._last_status_time)
+                         or (self.map_name_reported is not None
+                             and status.map != self.map_name_reported))
+            if restarted:
+                self._restarted()
+            if self.map is not None and status.map != self.map["name"]:
+                self.need_map = True
+            if not self._server_flag:
+                self.need_map = True   # back after an outage: the map may be another one
+            self._last_status_time = status.sim_time
+            self.map_name_reported = status.map
+            self.sim_time = (status.sim_time if restarted or not self._server_flag
+                             else max(self.sim_time, status.sim_time))
+            self.realtime_factor = status.realtime_factor
+            self.status_ok_at = now
+            self._server_flag = True
+            self._deleted_at = {i: t for i, t in self._deleted_at.items() if t > sent_at}
+            wanted = {}
+            for robot_id in status.robots:
+                if robot_id in self._deleted_at or not keys.valid_robot_id(robot_id):
+                    continue
+                robot = self.robots.get(robot_id) or RobotView(robot_id)
+                if not robot.listed:
+                    robot.listed, robot.added_at = True, now
+                wanted[robot_id] = robot
+            for robot_id, robot in self.robots.items():  # spawned by us while it travelled
+                if robot_id not in wanted and robot.listed and robot.added_at > sent_at:
+                    wanted[robot_id] = robot
+            self.robots = wanted
+        self._mark()
+        return True
+
+    def server_down_check(self) -> None:
+        """Mark a change when the ``server`` flag goes false (status too old)."""
+        with self.lock:
+            fresh = self._fresh(self._clock())
+            if self._server_flag and not fresh:
+                self._server_flag = False
+                flipped = True
+            else:
+                flipped = False
+        if flipped:
+            self._mark()
+
+    def _fresh(self, now: float) -> bool:
+        return self.status_ok_at is not None and now - self.status_ok_at < SERVER_FRESH
+
+    @property
+    def server(self) -> bool:
+        with self.lock:
+            return self._fresh(self._clock())
+
+    def set_map(self, data: bytes) -> bool:
+        info = self._decode(data, MapInfo)
+        if info is None:
+            return False
+        if not all(_finite(v) for v in info.bounds) or \
+                not all(_finite(v) for s in info.segments for v in s):
+            self._bad()
+            return False
+        new = map_dict(info)
+        with self.lock:
+            self.need_map = False
+            changed = new != self.map
+            if changed:
+                self.map = new
+                self.map_version += 1
+        if changed:
+            for listener in self.map_listeners:
+                listener(new)
+        self._mark()
+        return True
+
+    def map_snapshot(self) -> tuple[int, dict | None]:
+        with self.lock:
+            return self.map_version, self.map
+
+    def undescribed(self) -> list[str]:
+        with self.lock:
+            return [r.id for r in self.robots.values()
+                    if r.listed and not r.described and r.description_tries < DESCRIPTION_TRIES]
+
+    def description_asked(self, robot_ids) -> None:
+        with self.lock:
+            for robot_id in robot_ids:
+                robot = self.robots.get(robot_id)
+                if robot is not None:
+                    robot.description_tries += 1
+
+    def set_description(self, robot_id: str | None, data: bytes) -> None:
+        description = self._decode(data, RobotDescription)
+        if description is None:
+            return
+        values = [description.radius]
+        for s in description.sensors:
+            values += [s.pose.x, s.pose.y, s.pose.theta, s.field_of_view, s.min_range,
+                       s.max_range]
+        if not all(_finite(v) for v in values):
+            self._bad()
+            return
+        sonars = [(s.name, _sonar_head(s)) for s in description.sensors]
+        with self.lock:
+            robot = self.robots.get(robot_id)
+            if robot is None:
+                return
+            robot.radius, robot.sonars, robot.described = description.radius, sonars, True
+            robot.dirty = True
+        self._mark()
+
+    # ------------------------------------------------------------------ the page's requests
+    def add_robot(self, robot_id: str, x: float, y: float, theta: float,
+                  stamp: float | None) -> None:
+        """A robot the viewer spawned: listed now, at its spawn pose until odometry comes."""
+        with self.lock:
+            self._deleted_at.pop(robot_id, None)
+            robot = self.robots.get(robot_id)
+            if robot is None:
+                robot = self.robots[robot_id] = RobotView(robot_id)
+            if robot.stamp is None:
+                robot.x, robot.y, robot.theta = x, y, theta
+                robot.stamp = stamp if stamp is not None and _finite(stamp) else self.sim_time
+                robot.dirty = True
+            robot.listed, robot.added_at = True, self._clock()
+        self._mark()
+
+    def remove_robot(self, robot_id: str) -> None:
+        with self.lock:
+            self.robots.pop(robot_id, None)
+            self._deleted_at[robot_id] = self._clock()
+        self._mark()
+
+    # ------------------------------------------------------------------ frames
+    def frame_json(self) -> str:
+        """The FRAME as JSON text (no NaN, no infinity): listed robots with a known pose.
+
+        Each robot's JSON is cached and made again only when that robot changed, so a frame
+        of a thousand robots costs little more than joining their strings.
+        """
+        now = self._clock()
+        with self.lock:
+            self._seq += 1
+            fragments = []
+            total = 0
+            for r in self.robots.values():
+                if not r.listed or r.stamp is None:
+                    continue
+                total += r.collisions
+                if r.dirty or r.fragment is None:
+                    r.fragment = _robot_json(r)
+                    r.dirty = False
+                fragments.append(r.fragment)
+            head = ('{"seq":%d,"sim_time":%s,"realtime_factor":%s,"server":%s,'
+                    '"robot_count":%d,"collisions":%d,"bad_payloads":%d,"robots":['
+                    % (self._seq, _num(self.sim_time), _num(self.realtime_factor),
+                       "true" if self._fresh(now) else "false", len(fragments), total,
+                       self.bad_payloads))
+        return head + ",".join(fragments) + "]}"
+
+    def frame(self) -> dict:
+        """The FRAME as a dict (parsed from ``frame_json``)."""
+        return json.loads(self.frame_json())
+
+    def complete(self) -> bool:
+        """The map is known and every listed robot has odometry and its description."""
+        with self.lock:
+            return (self.map is not None and self.status_ok_at is not None
+                    and all(r.stamp is not None and (r.described or r.description_tries
+                                                     >= DESCRIPTION_TRIES)
+                            for r in self.robots.values() if r.listed))
+
+    def readings_complete(self) -> bool:
+        """Every described sonar of every listed robot has had a reading."""
+        with self.lock:
+            return all(name in r.readings for r in self.robots.values() if r.listed
+                       for name, _ in r.sonars)
