@@ -314,17 +314,23 @@ class World:
         """Zero the commands stale at the next tick; cut the batch before the next stale one."""
         if self.cmd_timeout is None:
             return batch
+        # a command is stale at the first tick whose time passes cmd_time + timeout
+        deadline = np.where(self._cmd.any(axis=1), self._cmd_time + self.cmd_timeout + _EPS,
+                            math.inf)
+        earliest = float(deadline.min())
+        if earliest == math.inf:
+            return batch
         next_time = (self._ticks + 1) * self.tick_dt
-        stale = (next_time - self._cmd_time > self.cmd_timeout + _EPS) & self._cmd.any(axis=1)
-        if stale.any():
+        if next_time > earliest:
+            stale = deadline < next_time
             self._cmd[stale] = 0.0
             self._re_anchor(stale)
-        live = self._cmd.any(axis=1)
-        if live.any():
-            stale_time = self._cmd_time[live] + self.cmd_timeout + _EPS
-            first_stale_tick = int(np.min(np.floor(stale_time / self.tick_dt))) + 1
-            batch = max(1, min(batch, first_stale_tick - self._ticks - 1))
-        return batch
+            deadline[stale] = math.inf
+            earliest = float(deadline.min())
+            if earliest == math.inf:
+                return batch
+        first_stale_tick = math.floor(earliest / self.tick_dt) + 1
+        return max(1, min(batch, first_stale_tick - self._ticks - 1))
 
     def _apply_noise(self) -> None:
         """Kinematic noise: a fresh draw every tick, so noisy robots re-anchor every tick."""
@@ -461,27 +467,25 @@ class World:
         distance = cast_rays(origin, direction, self._segments)
         nearest = np.full(len(self._s_robot), np.inf)
         np.minimum.at(nearest, ray_sensor, distance)
-        readings = []
-        for s in sensor_ids:
-            value = nearest[s]
-            if advance and self._s_noise[s] > 0 and math.isfinite(value):
+        values = nearest[sensor_ids]
+        if advance:
+            for i in np.flatnonzero((self._s_noise[sensor_ids] > 0) & np.isfinite(values)):
+                s = sensor_ids[i]
                 rng = self._noise_rngs[self._s_robot[s]]
-                value = value + rng.normal(0.0, self._s_noise[s])
-            if value > self._s_max[s]:
-                value = math.inf
-            elif value < self._s_min[s]:
-                value = -math.inf
-            seq = int(self._s_seq[s])
-            if advance:
-                self._s_seq[s] += 1
-                self._s_next[s] += self._s_period[s]
-                if self._s_next[s] <= now + _EPS:  # a sensor never fires twice in one tick
-                    self._s_next[s] = now + self._s_period[s]
-            if now >= self._s_silent_at[s] - _EPS:
-                continue  # a silent sensor keeps its schedule but says nothing
-            robot_id, _ = self._s_key[s]
-            readings.append(SonarReading(robot_id, self._s_list[s], seq, now, float(value)))
-        return readings
+                values[i] += rng.normal(0.0, self._s_noise[s])
+        values = np.where(values > self._s_max[sensor_ids], np.inf,
+                          np.where(values < self._s_min[sensor_ids], -np.inf, values))
+        seqs = self._s_seq[sensor_ids].tolist()
+        if advance:
+            self._s_seq[sensor_ids] += 1
+            period = self._s_period[sensor_ids]
+            nxt = self._s_next[sensor_ids] + period
+            # a sensor never fires twice in one tick, even after a long step
+            self._s_next[sensor_ids] = np.where(nxt <= now + _EPS, now + period, nxt)
+        speaking = self._s_silent_at[sensor_ids] > now + _EPS  # silent: schedule, no word
+        return [SonarReading(self._s_key[s][0], self._s_list[s], seq, now, value)
+                for s, seq, value, speaks in zip(sensor_ids.tolist(), seqs, values.tolist(),
+                                                 speaking.tolist()) if speaks]
 
     # ------------------------------------------------------------------ geometry
     def _inside(self, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:
