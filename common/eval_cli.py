@@ -21,10 +21,16 @@ from pathlib import Path
 
 from common.demo import free_port, resolve_map
 from common.errors import WallsimError
-from common.evaluation import (EpisodeRecord, EpisodeSpec, LockstepServer, as_arrays,
-                               run_inproc, run_zenoh, start_pose)
+from common.evaluation import (
+    EpisodeRecord,
+    EpisodeSpec,
+    LockstepServer,
+    as_arrays,
+    run_inproc,
+    run_zenoh,
+    start_pose,
+)
 from common.maps import load_map
-from common.messages import Region
 from common.metrics import Limits, Trajectory, episode_metrics, summarize
 
 EPISODE_KEYS = ("seed", "start", "success", "collisions", "found_wall_at", "wall",

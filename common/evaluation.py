@@ -22,8 +22,17 @@ import numpy as np
 
 from common import keys
 from common.errors import WallsimError
-from common.messages import (Collision, Odometry, Region, ResetRequest, RobotDescription,
-                             RobotState, ServerStatus, decode, encode)
+from common.messages import (
+    Collision,
+    Odometry,
+    Region,
+    ResetRequest,
+    RobotDescription,
+    RobotState,
+    ServerStatus,
+    decode,
+    encode,
+)
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 EPISODE_ROBOT = "robot0"

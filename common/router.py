@@ -8,14 +8,9 @@ Zenoh version works in its place.
 from __future__ import annotations
 
 import logging
-import signal
-import threading
 
-import zenoh
-
-from common.errors import WallsimError
 from common.logs import setup_logging
-from common.zconfig import add_zenoh_arguments, config_from_args
+from common.zconfig import add_zenoh_arguments, config_from_args, open_session, stop_on_signals
 
 log = logging.getLogger("wallsim.router")
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
@@ -28,13 +23,8 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     setup_logging()
     config = config_from_args(args)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    try:
-        session = zenoh.open(config)
-    except zenoh.ZError as exc:
-        raise WallsimError("zenoh", f"cannot open the router: {exc}") from None
+    stop = stop_on_signals()
+    session = open_session(config)
     try:
         log.info("router %s up", session.info.zid())
         stop.wait()

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import signal
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -77,3 +79,19 @@ def config_from_args(args) -> zenoh.Config:
         connect = []
     mode = args.mode if args.mode is not None else (None if args.config else args._default_mode)
     return make_config(mode, listen, connect, args.config, args.multicast_scouting)
+
+
+def open_session(config: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open``, with Zenoh's multi-line error turned into our one-line error."""
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:
+        raise WallsimError("zenoh", f"cannot open a session: {exc}") from None
+
+
+def stop_on_signals() -> threading.Event:
+    """An event set by SIGINT or SIGTERM: every node's loop runs until it is set."""
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    return stop

@@ -432,5 +432,6 @@ def sonars_of(description) -> list[Sonar]:
     return [Sonar.from_mount(s.name, s.pose.theta, s.max_range) for s in description.sensors]
 
 
-__all__ = ["fresh_readings", "WallFollower", "ControllerParams", "ControllerState", "Command", "Sonar", "Zone",
-           "Mode", "Thresholds", "load_params", "sonars_of", "arbitrate", "LAYERS"]
+__all__ = ["WallFollower", "ControllerParams", "ControllerState", "Command", "Sonar", "Zone",
+           "Mode", "Thresholds", "load_params", "sonars_of", "fresh_readings", "arbitrate",
+           "LAYERS"]

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import logging
 import math
-import signal
 import threading
 import time
 from dataclasses import dataclass
@@ -22,9 +21,20 @@ from common import keys
 from common.description import load_description
 from common.errors import WallsimError
 from common.logs import RateLimitedLog, setup_logging
-from common.messages import (Error, Range, Region, RobotDescription, RobotState, Spawned,
-                             SpawnRequest, Twist, DeleteRequest, decode, encode)
-from common.zconfig import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
+from common.messages import (
+    DeleteRequest,
+    Error,
+    Range,
+    Region,
+    RobotDescription,
+    RobotState,
+    Spawned,
+    SpawnRequest,
+    Twist,
+    decode,
+    encode,
+)
+from common.zconfig import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args, stop_on_signals
 from robot.controller import WallFollower, fresh_readings, load_params, sonars_of
 
 log = logging.getLogger("wallsim.robot")
@@ -199,7 +209,8 @@ def _error_text(payload: bytes) -> str:
         return payload.decode("utf-8", "replace")
 
 
-def open_session(config: zenoh.Config, stop: threading.Event, timeout: float) -> zenoh.Session:
+def open_session_retrying(config: zenoh.Config, stop: threading.Event,
+                          timeout: float) -> zenoh.Session:
     """Open a Zenoh session, retrying while the router is not up yet (clients fail at once)."""
     deadline = time.monotonic() + timeout
     while True:
@@ -247,10 +258,8 @@ def run(args) -> int:
     options = RobotOptions(args.prefix, args.id, region_from_args(args), args.seed,
                            args.spawn_timeout)
     config = config_from_args(args)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    session = open_session(config, stop, args.spawn_timeout)
+    stop = stop_on_signals()
+    session = open_session_retrying(config, stop, args.spawn_timeout)
     node = RobotNode(session, description, controller, options)
     try:
         spawned = node.spawn(stop)

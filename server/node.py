@@ -11,7 +11,6 @@ from __future__ import annotations
 import logging
 import math
 import queue
-import signal
 import threading
 import time
 from collections import Counter
@@ -25,10 +24,33 @@ from common.description import load_description, validate_description
 from common.errors import WallsimError
 from common.logs import RateLimitedLog, setup_logging
 from common.maps import WorldMap, load_map
-from common.messages import (ULTRASOUND, Clock, Collision, DeleteRequest, Error, MapInfo,
-                             MoveRequest, Odometry, Range, ResetRequest, RobotDescription, ServerStatus,
-                             Spawned, SpawnRequest, Twist, decode, encode, is_finite)
-from common.zconfig import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
+from common.messages import (
+    ULTRASOUND,
+    Clock,
+    Collision,
+    DeleteRequest,
+    Error,
+    MapInfo,
+    MoveRequest,
+    Odometry,
+    Range,
+    ResetRequest,
+    RobotDescription,
+    ServerStatus,
+    Spawned,
+    SpawnRequest,
+    Twist,
+    decode,
+    encode,
+    is_finite,
+)
+from common.zconfig import (
+    DEFAULT_ENDPOINT,
+    add_zenoh_arguments,
+    config_from_args,
+    open_session,
+    stop_on_signals,
+)
 from server.engine import PlacementError, StepResult, World, parse_fault
 
 log = logging.getLogger("wallsim.server")
@@ -484,13 +506,8 @@ def run(args) -> int:
     world = World(world_map, physics_rate=args.physics_rate, seed=args.seed,
                   cmd_timeout=args.cmd_timeout or None, faults=faults)
     config = config_from_args(args)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    try:
-        session = zenoh.open(config)
-    except zenoh.ZError as exc:
-        raise WallsimError("zenoh", f"cannot open a session: {exc}") from None
+    stop = stop_on_signals()
+    session = open_session(config)
     try:
         options = ServerOptions(args.prefix, args.realtime_factor, args.odom_rate,
                                 default_description=description, lockstep=args.lockstep,

@@ -8,7 +8,6 @@ sleeps, simulated times only.
 from __future__ import annotations
 
 import math
-from dataclasses import fields
 
 import msgspec
 import pytest

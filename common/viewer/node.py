@@ -25,8 +25,7 @@ import zenoh
 
 from common import keys
 from common.errors import WallsimError
-from common.messages import (DeleteRequest, Error, Pose, Spawned, SpawnRequest, decode,
-                             encode)
+from common.messages import DeleteRequest, Error, Pose, Spawned, SpawnRequest, decode, encode
 from common.viewer.http import Hub, ViewerHTTPServer
 from common.viewer.scene import Scene
 from common.zconfig import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args

@@ -20,8 +20,17 @@ import time
 import msgspec
 
 from common import keys
-from common.messages import (Clock, Collision, MapInfo, Odometry, Range, RobotDescription,
-                             RobotState, ServerStatus, decode)
+from common.messages import (
+    Clock,
+    Collision,
+    MapInfo,
+    Odometry,
+    Range,
+    RobotDescription,
+    RobotState,
+    ServerStatus,
+    decode,
+)
 
 SERVER_FRESH = 3.0        # s: the simulator counts as up if its status answered this recently
 DEFAULT_RADIUS = 0.2      # m: RobotDescription's default, shown until the description arrives
