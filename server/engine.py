@@ -17,7 +17,8 @@ import numpy as np
 
 from common.messages import Pose, Region, RobotDescription, SensorDescription
 from server.faults import Fault, parse_fault  # noqa: F401  (parse_fault: for the nodes)
-from server.raycast import cast_rays, point_segment_distance
+from server import kernels
+from server.raycast import point_segment_distance
 
 if TYPE_CHECKING:
     from common.maps import WorldMap
@@ -62,26 +63,19 @@ class Placement:
     tries: int
 
 
+# The engine's own (compiled, scalar) kinematics, vectorised for callers with arrays.
+_wrap = np.vectorize(kernels.wrap, otypes=[float])
+_arc = np.vectorize(kernels.arc, otypes=[float, float, float])
+
+
 def wrap_angle(theta):
     """Wrap to [-pi, pi)."""
-    wrapped = (np.asarray(theta, dtype=float) + math.pi) % (2 * math.pi) - math.pi
-    return np.where(wrapped >= math.pi, wrapped - 2 * math.pi, wrapped)  # rounding can give +pi
+    return _wrap(theta)
 
 
 def integrate_arc(x, y, theta, linear, angular, dt):
-    """Exact unicycle motion along the arc for constant velocities over dt (vectorised)."""
-    x, y, theta = np.asarray(x, float), np.asarray(y, float), np.asarray(theta, float)
-    linear, angular = np.asarray(linear, float), np.asarray(angular, float)
-    turn = angular * dt
-    straight = np.abs(turn) < 1e-9
-    safe_w = np.where(straight, 1.0, angular)
-    new_theta = theta + turn
-    arc_x = (linear / safe_w) * (np.sin(new_theta) - np.sin(theta))
-    arc_y = -(linear / safe_w) * (np.cos(new_theta) - np.cos(theta))
-    mid = theta + turn / 2  # second-order straight-line step for |w dt| ~ 0
-    line_x, line_y = linear * dt * np.cos(mid), linear * dt * np.sin(mid)
-    return (x + np.where(straight, line_x, arc_x), y + np.where(straight, line_y, arc_y),
-            wrap_angle(new_theta))
+    """Exact unicycle motion along the arc for constant velocities over dt (broadcasts)."""
+    return _arc(x, y, theta, linear, angular, dt)
 
 
 def ray_offsets(sensor: SensorDescription) -> np.ndarray:
@@ -104,7 +98,8 @@ class World:
         self.seed = seed
         self.faults = list(faults)
         self._rng = np.random.default_rng(seed)
-        self._segments = np.asarray(world_map.segments, dtype=float).reshape(-1, 4)
+        self._segments = np.ascontiguousarray(world_map.segments, dtype=float).reshape(-1, 4)
+        self._bounds = np.array(world_map.bounds, dtype=float)
         self._ticks = 0
         self._pending = 0.0  # dt not yet worth a whole tick
         self._ids: list[str] = []
@@ -121,7 +116,7 @@ class World:
         self._distance = np.zeros(0)
         self._applied = np.zeros((0, 2))     # the velocity being integrated (cmd, or noisy cmd)
         self._anchor = np.zeros((0, 3))      # the pose where the applied velocity began...
-        self._anchor_tick = np.zeros(0, int)  # ...and its tick
+        self._anchor_tick = np.zeros(0, np.int64)  # ...and its tick
         self._clearance = np.zeros(0)        # lower bound of free travel before any wall
         self._noisy = np.zeros(0, bool)
         self._spawn_time = np.zeros(0)
@@ -213,7 +208,7 @@ class World:
         self._distance = np.append(self._distance, 0.0)
         self._applied = np.vstack([self._applied, [0.0, 0.0]])
         self._anchor = np.vstack([self._anchor, [p.x, p.y, p.theta]])
-        self._anchor_tick = np.append(self._anchor_tick, self._ticks)
+        self._anchor_tick = np.append(self._anchor_tick, self._ticks).astype(np.int64)
         self._clearance = np.append(self._clearance, self._clearance_at(
             np.array([[p.x, p.y]]), np.array([description.radius]))[0])
         self._noisy = np.append(self._noisy, bool(description.noise.linear
@@ -348,76 +343,21 @@ class World:
         if not keep_applied:
             self._applied[rows] = self._cmd[rows]
 
-    def _poses_at(self, rows: np.ndarray, ticks: np.ndarray) -> np.ndarray:
-        """Poses of ``rows`` at absolute (fractional) tick numbers, shape (rows, len(ticks), 3)."""
-        anchor = self._anchor[rows]
-        elapsed = (ticks[None, :] - self._anchor_tick[rows, None]) * self.tick_dt
-        v = self._applied[rows, 0:1]
-        w = self._applied[rows, 1:2]
-        x, y, theta = integrate_arc(anchor[:, 0:1], anchor[:, 1:2], anchor[:, 2:3], v, w,
-                                    elapsed)
-        return np.stack([x, y, theta], axis=-1)
-
     def _move_bodies(self, batch: int, result: StepResult) -> None:
         start = self._ticks
-        end_tick = start + batch
-        speed = np.abs(self._applied[:, 0])
-        moving = (speed > 0) | (self._applied[:, 1] != 0)
-        path = speed * batch * self.tick_dt
-        # far from every wall for the whole batch: no geometry needed (conservative advance)
-        safe = moving & (self._clearance > path + 1e-9)
-        if safe.any():
-            rows = np.flatnonzero(safe)
-            self._pose[rows] = self._poses_at(rows, np.array([end_tick], float))[:, 0]
-            self._clearance[rows] -= path[rows]
-            self._distance[rows] += path[rows]
-            self._blocked[rows] = False
-        near = moving & ~safe
-        if near.any():
-            self._move_near_walls(np.flatnonzero(near), start, batch, result)
-        self._ticks = end_tick
+        bumps = self._bump_tick
+        kernels.move_bodies(self._pose, self._anchor, self._anchor_tick, self._applied,
+                            self._radius, self._clearance, self._blocked, self._distance,
+                            self._segments, self._bounds, start, batch, self.tick_dt, bumps)
+        self._ticks = start + batch
         self._vel = np.where(self._blocked[:, None], 0.0, self._applied)
-        still = ~moving
-        self._blocked[still] = False
-        self._anchor_tick[still] = end_tick
-        self._anchor[still] = self._pose[still]
-
-    def _move_near_walls(self, rows: np.ndarray, start: int, batch: int,
-                         result: StepResult) -> None:
-        """Check every tick of the batch (every half radius for fast robots) against walls."""
-        radius = self._radius[rows]
-        step = np.abs(self._applied[rows, 0]) * self.tick_dt
-        pieces = max(1, int(np.ceil(np.max(step / (0.5 * radius)))))
-        ticks = start + np.arange(1, batch * pieces + 1) / pieces  # sub-tick sample times
-        poses = self._poses_at(rows, ticks)  # (R, S, 3)
-        samples = poses.shape[1]
-        xy = poses[:, :, :2].reshape(-1, 2)
-        clear = point_segment_distance(xy, self._segments).reshape(len(rows), samples)
-        free = self._inside(xy, np.repeat(radius, samples)).reshape(len(rows), samples)
-        free &= clear > radius[:, None]
-        for i, row in enumerate(rows):
-            blocked_at = np.flatnonzero(~free[i])
-            if len(blocked_at) == 0:
-                self._pose[row] = poses[i, -1]
-                self._clearance[row] = min(clear[i, -1] - radius[i], self._edge_room(
-                    poses[i, -1], radius[i]))
-                self._distance[row] += step[i] * batch
-                self._blocked[row] = False
-                continue
-            first = int(blocked_at[0]) // pieces  # the tick (0-based in the batch) that failed
-            if first > 0:  # moved freely up to the tick before
-                self._pose[row] = poses[i, first * pieces - 1]
-                self._distance[row] += step[i] * first
-            if first > 0 or not self._blocked[row]:  # a new bump, not a held push
+        if bumps.max(initial=-1) >= 0:
+            for row in np.flatnonzero(bumps >= 0):
                 self._collisions[row] += 1
                 px, py, _ = self._pose[row]
                 result.collisions.append(CollisionEvent(
-                    self._ids[row], (start + first + 1) * self.tick_dt, float(px), float(py),
+                    self._ids[row], int(bumps[row]) * self.tick_dt, float(px), float(py),
                     int(self._collisions[row])))
-            self._blocked[row] = True
-            self._clearance[row] = 0.0
-            self._anchor[row] = self._pose[row]
-            self._anchor_tick[row] = start + batch
 
     # ------------------------------------------------------------------ sensing
     def _rebuild_sensor_tables(self) -> None:
@@ -443,8 +383,12 @@ class World:
         self._s_next = np.array([old.get(k, (first, 0))[0] for k in self._s_key], float)
         self._s_seq = np.array([old.get(k, (0, 0))[1] for k in self._s_key], int)
         offsets = [ray_offsets(s) for _, s in sensors]
-        self._r_sensor = np.repeat(np.arange(len(sensors)), [len(o) for o in offsets]).astype(int)
+        counts = np.array([len(o) for o in offsets], dtype=np.int64)
+        self._r_count = counts
+        self._r_start = (np.cumsum(counts) - counts).astype(np.int64)
         self._r_angle = np.concatenate(offsets) if offsets else np.zeros(0)
+        self._s_robot = self._s_robot.astype(np.int64)
+        self._bump_tick = np.full(len(self._ids), -1, dtype=np.int64)
 
     def _silent_at(self, row: int, sensor: str) -> float:
         """Simulated time from which a fault silences this sensor (+inf: never)."""
@@ -455,19 +399,8 @@ class World:
     def _sense(self, due: np.ndarray, advance: bool) -> list[SonarReading]:
         now = self.sim_time
         sensor_ids = np.flatnonzero(due)
-        rays = np.flatnonzero(due[self._r_sensor])
-        ray_sensor = self._r_sensor[rays]
-        robot_pose = self._pose[self._s_robot[ray_sensor]]
-        mount = self._s_mount[ray_sensor]
-        cos_r, sin_r = np.cos(robot_pose[:, 2]), np.sin(robot_pose[:, 2])
-        origin = np.column_stack([robot_pose[:, 0] + cos_r * mount[:, 0] - sin_r * mount[:, 1],
-                                  robot_pose[:, 1] + sin_r * mount[:, 0] + cos_r * mount[:, 1]])
-        angle = robot_pose[:, 2] + mount[:, 2] + self._r_angle[rays]
-        direction = np.column_stack([np.cos(angle), np.sin(angle)])
-        distance = cast_rays(origin, direction, self._segments)
-        nearest = np.full(len(self._s_robot), np.inf)
-        np.minimum.at(nearest, ray_sensor, distance)
-        values = nearest[sensor_ids]
+        values = kernels.sense(self._pose, self._s_robot, self._s_mount, self._r_start,
+                               self._r_count, self._r_angle, sensor_ids, self._segments)
         if advance:
             for i in np.flatnonzero((self._s_noise[sensor_ids] > 0) & np.isfinite(values)):
                 s = sensor_ids[i]
@@ -497,11 +430,6 @@ class World:
         """Footprints clear of every wall and inside the arena bounds."""
         clear = point_segment_distance(xy, self._segments) > radius
         return self._inside(xy, radius) & clear
-
-    def _edge_room(self, pose: np.ndarray, radius: float) -> float:
-        xmin, ymin, xmax, ymax = self.map.bounds
-        x, y = pose[0], pose[1]
-        return min(x - xmin, xmax - x, y - ymin, ymax - y) - radius
 
     def _clearance_at(self, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:
         """A lower bound of how far each footprint can move before touching a wall or the

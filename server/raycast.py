@@ -8,14 +8,8 @@ thousands of robots sense in the same tick. Both paths are tested against shapel
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # the NumPy path below is complete on its own
-    numba = None
 
 _CHUNK_CELLS = 2_000_000  # rays * segments per chunk: about 16 MB of float64 per temporary
 
@@ -99,57 +93,13 @@ def point_segment_distance_numpy(points: np.ndarray, segments: np.ndarray) -> np
     return result
 
 
-def _cast_kernel(origins, directions, segments, limit):
-    count, m = origins.shape[0], segments.shape[0]
-    result = np.empty(count)
-    for k in range(count):
-        ox, oy = origins[k, 0], origins[k, 1]
-        dx, dy = directions[k, 0], directions[k, 1]
-        best = math.inf
-        for j in range(m):
-            ax, ay = segments[j, 0], segments[j, 1]
-            ex, ey = segments[j, 2] - ax, segments[j, 3] - ay
-            denom = dx * ey - dy * ex
-            if denom == 0.0:
-                continue
-            qx, qy = ax - ox, ay - oy
-            t = (qx * ey - qy * ex) / denom
-            if t < 0.0 or t >= best:
-                continue
-            u = (qx * dy - qy * dx) / denom
-            if 0.0 <= u <= 1.0:
-                best = t
-        result[k] = best if best <= limit[k] else math.inf
-    return result
-
-
-def _distance_kernel(points, segments):
-    count, m = points.shape[0], segments.shape[0]
-    result = np.empty(count)
-    for k in range(count):
-        px, py = points[k, 0], points[k, 1]
-        best = math.inf
-        for j in range(m):
-            ax, ay = segments[j, 0], segments[j, 1]
-            ex, ey = segments[j, 2] - ax, segments[j, 3] - ay
-            rx, ry = px - ax, py - ay
-            length_sq = ex * ex + ey * ey
-            s = 0.0
-            if length_sq > 0.0:
-                s = min(1.0, max(0.0, (rx * ex + ry * ey) / length_sq))
-            dx, dy = rx - s * ex, ry - s * ey
-            d = dx * dx + dy * dy
-            if d < best:
-                best = d
-        result[k] = math.sqrt(best)
-    return result
-
 
 def _compile():
-    if numba is None:
+    from server import kernels
+
+    if not kernels.COMPILED:
         return None
-    jit = numba.njit(cache=True, nogil=True, fastmath=False)
-    return {"cast": jit(_cast_kernel), "distance": jit(_distance_kernel)}
+    return {"cast": kernels.cast_rays, "distance": kernels.point_distances}
 
 
 _compiled = _compile()
