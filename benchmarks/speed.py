@@ -80,8 +80,8 @@ def main() -> None:
     args = parser.parse_args()
     one = inproc_rate(args.duration, args.repeats)
     steady, whole = zenoh_rate(30.0, args.duration, args.repeats)
-    j1 = jobs_rate(1, 8, 60.0)
-    j2 = jobs_rate(2, 8, 60.0)
+    j1 = jobs_rate(1, 12, 300.0)
+    j2 = jobs_rate(2, 12, 300.0)
     print("| measure | simulated s per wall s |")
     print("|---|---|")
     print(f"| inproc, 1 robot, median of {args.repeats} x {args.duration:g} s | {one:.0f}x |")
@@ -89,8 +89,8 @@ def main() -> None:
           f"{steady:.0f}x |")
     print(f"| zenoh lockstep, 1 robot, whole {args.duration:g} s episode incl. start-up | "
           f"{whole:.0f}x |")
-    print(f"| inproc, 8 episodes x 60 s, --jobs 1 | {j1:.0f}x |")
-    print(f"| inproc, 8 episodes x 60 s, --jobs 2 | {j2:.0f}x ({j2 / j1:.2f} times --jobs 1) |")
+    print(f"| inproc, 12 episodes x 300 s, --jobs 1 | {j1:.0f}x |")
+    print(f"| inproc, 12 episodes x 300 s, --jobs 2 | {j2:.0f}x ({j2 / j1:.2f} times --jobs 1) |")
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from enum import StrEnum
 from pathlib import Path
 
@@ -139,6 +140,15 @@ class ControllerState:
     tracking_losses: int = 0
 
 
+def zone_of(state: ControllerState, readings: Mapping[str, float | None],
+            thresholds: Mapping[str, Thresholds]) -> Zone | None:
+    """The tracked sonar's zone, or None while searching."""
+    name = state.tracked
+    if state.mode is not Mode.FOLLOWING or name is None:
+        return None
+    return thresholds[name].zone(readings.get(name))
+
+
 @dataclass(frozen=True)
 class Percept:
     """One step's input: the time, the latest reading of each sonar, the state so far."""
@@ -150,12 +160,9 @@ class Percept:
     sonars: Mapping[str, Sonar]
     thresholds: Mapping[str, Thresholds]
 
-    @property
+    @cached_property  # every layer asks; the state does not change while they do
     def tracked_zone(self) -> Zone | None:
-        name = self.state.tracked
-        if self.state.mode is not Mode.FOLLOWING or name is None:
-            return None
-        return self.thresholds[name].zone(self.readings.get(name))
+        return zone_of(self.state, self.readings, self.thresholds)
 
     @property
     def towards_wall(self) -> int:
@@ -381,8 +388,7 @@ class WallFollower:
         elif winner.give_up:
             state.mode, state.tracked = Mode.SEARCHING, None
             state.tracking_losses += 1
-        zone = Percept(percept.time, percept.dt, percept.readings, state, self.sonars,
-                       self.thresholds).tracked_zone
+        zone = zone_of(state, percept.readings, self.thresholds)  # after the transition
         if zone in ASTRAY:
             if state.astray_since is None:
                 state.astray_since = percept.time

@@ -248,7 +248,9 @@ class World:
         self._cmd[row] = (min(max(linear, -limits.linear), limits.linear),
                           min(max(angular, -limits.angular), limits.angular))
         self._cmd_time[row] = self.sim_time
-        self._re_anchor(self._mask(row))
+        self._anchor[row] = self._pose[row]  # integrate the new command from here
+        self._anchor_tick[row] = self._ticks
+        self._applied[row] = self._cmd[row]
 
     def _mask(self, row: int) -> np.ndarray:
         mask = np.zeros(len(self._ids), bool)
@@ -293,7 +295,7 @@ class World:
         read at the last one if they fall due. Returns the ticks advanced."""
         if len(self._ids):
             batch = self._apply_cmd_timeout(batch)
-            if self._noisy.any():
+            if self._any_noisy:
                 batch = 1
                 self._apply_noise()
             self._move_bodies(batch, result)
@@ -348,9 +350,9 @@ class World:
         bumps = self._bump_tick
         kernels.move_bodies(self._pose, self._anchor, self._anchor_tick, self._applied,
                             self._radius, self._clearance, self._blocked, self._distance,
-                            self._segments, self._bounds, start, batch, self.tick_dt, bumps)
+                            self._segments, self._bounds, start, batch, self.tick_dt, bumps,
+                            self._vel)
         self._ticks = start + batch
-        self._vel = np.where(self._blocked[:, None], 0.0, self._applied)
         if bumps.max(initial=-1) >= 0:
             for row in np.flatnonzero(bumps >= 0):
                 self._collisions[row] += 1
@@ -367,6 +369,7 @@ class World:
         if hasattr(self, "_s_key"):
             old = {k: (n, q) for k, n, q in zip(self._s_key, self._s_next, self._s_seq)}
         self._radius = np.array([d.radius for d in self._descriptions], float)
+        self._any_noisy = bool(self._noisy.any())
         self._s_list = [s for _, s in sensors]
         self._s_robot = np.array([row for row, _ in sensors], int)
         self._s_key = [(self._ids[row], s.name) for row, s in sensors]
@@ -381,7 +384,8 @@ class World:
         # every period after that
         first = self.sim_time + self.tick_dt
         self._s_next = np.array([old.get(k, (first, 0))[0] for k in self._s_key], float)
-        self._s_seq = np.array([old.get(k, (0, 0))[1] for k in self._s_key], int)
+        self._s_seq = np.array([old.get(k, (0, 0))[1] for k in self._s_key], np.int64)
+        self._sensor_noise = bool((self._s_noise > 0).any())
         offsets = [ray_offsets(s) for _, s in sensors]
         counts = np.array([len(o) for o in offsets], dtype=np.int64)
         self._r_count = counts
@@ -401,24 +405,20 @@ class World:
         sensor_ids = np.flatnonzero(due)
         values = kernels.sense(self._pose, self._s_robot, self._s_mount, self._r_start,
                                self._r_count, self._r_angle, sensor_ids, self._segments)
-        if advance:
+        if advance and self._sensor_noise:
             for i in np.flatnonzero((self._s_noise[sensor_ids] > 0) & np.isfinite(values)):
                 s = sensor_ids[i]
                 rng = self._noise_rngs[self._s_robot[s]]
                 values[i] += rng.normal(0.0, self._s_noise[s])
-        values = np.where(values > self._s_max[sensor_ids], np.inf,
-                          np.where(values < self._s_min[sensor_ids], -np.inf, values))
-        seqs = self._s_seq[sensor_ids].tolist()
-        if advance:
-            self._s_seq[sensor_ids] += 1
-            period = self._s_period[sensor_ids]
-            nxt = self._s_next[sensor_ids] + period
-            # a sensor never fires twice in one tick, even after a long step
-            self._s_next[sensor_ids] = np.where(nxt <= now + _EPS, now + period, nxt)
-        speaking = self._s_silent_at[sensor_ids] > now + _EPS  # silent: schedule, no word
+        seqs = np.empty(len(sensor_ids), np.int64)
+        speaks = np.empty(len(sensor_ids), np.bool_)
+        kernels.finish_readings(values, sensor_ids, self._s_min, self._s_max, self._s_seq,
+                                self._s_next, self._s_period, self._s_silent_at, now, _EPS,
+                                advance, seqs, speaks)
         return [SonarReading(self._s_key[s][0], self._s_list[s], seq, now, value)
-                for s, seq, value, speaks in zip(sensor_ids.tolist(), seqs, values.tolist(),
-                                                 speaking.tolist()) if speaks]
+                for s, seq, value, speaking in zip(sensor_ids.tolist(), seqs.tolist(),
+                                                   values.tolist(), speaks.tolist())
+                if speaking]
 
     # ------------------------------------------------------------------ geometry
     def _inside(self, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:

@@ -130,7 +130,7 @@ def _inside(x, y, r, bounds):
 
 @_jit
 def move_bodies(pose, anchor, anchor_tick, applied, radius, clearance, blocked, distance,
-                segments, bounds, start, batch, tick_dt, bump_tick):
+                segments, bounds, start, batch, tick_dt, bump_tick, vel):
     """Move every robot through ``batch`` ticks from tick ``start`` (arrays updated in place).
 
     A robot's pose is integrated from its anchor (where its velocity began). A robot whose
@@ -138,11 +138,13 @@ def move_bodies(pose, anchor, anchor_tick, applied, radius, clearance, blocked, 
     the geometry (conservative advancement); the others are checked at every tick, and
     every half radius for fast ones. A move that would collide leaves the robot at its last
     free pose, blocked; ``bump_tick[i]`` is the tick of a new bump (not a held push), or -1.
+    ``vel`` gets the velocities applied over the batch (zero for a blocked robot).
     """
     end = start + batch
     for i in range(pose.shape[0]):
         bump_tick[i] = -1
         v, w = applied[i, 0], applied[i, 1]
+        vel[i, 0], vel[i, 1] = v, w
         if v == 0.0 and w == 0.0:
             blocked[i] = False
             anchor[i, 0], anchor[i, 1], anchor[i, 2] = pose[i, 0], pose[i, 1], pose[i, 2]
@@ -181,9 +183,30 @@ def move_bodies(pose, anchor, anchor_tick, applied, radius, clearance, blocked, 
             blocked[i] = False
             continue
         distance[i] += step * free_ticks
+        vel[i, 0], vel[i, 1] = 0.0, 0.0
         if free_ticks > 0 or not blocked[i]:
             bump_tick[i] = start + free_ticks + 1
         blocked[i] = True
         clearance[i] = 0.0
         anchor[i, 0], anchor[i, 1], anchor[i, 2] = pose[i, 0], pose[i, 1], pose[i, 2]
         anchor_tick[i] = end
+
+
+@_jit
+def finish_readings(values, due, s_min, s_max, s_seq, s_next, s_period, s_silent_at, now,
+                    eps, advance, seqs, speaks):
+    """REP-117 classification, sequence numbers, the next due time, silence; in place."""
+    for j in range(due.shape[0]):
+        s = due[j]
+        value = values[j]
+        if value > s_max[s]:
+            values[j] = math.inf
+        elif value < s_min[s]:
+            values[j] = -math.inf
+        seqs[j] = s_seq[s]
+        speaks[j] = s_silent_at[s] > now + eps  # a silent sensor keeps its schedule only
+        if advance:
+            s_seq[s] += 1
+            nxt = s_next[s] + s_period[s]
+            # a sensor never fires twice in one tick, even after a long step
+            s_next[s] = now + s_period[s] if nxt <= now + eps else nxt
