@@ -404,7 +404,8 @@ class World:
         now = self.sim_time
         sensor_ids = np.flatnonzero(due)
         values = kernels.sense(self._pose, self._s_robot, self._s_mount, self._r_start,
-                               self._r_count, self._r_angle, sensor_ids, self._segments)
+                               self._r_count, self._r_angle, sensor_ids, self._segments,
+                               self._s_max)
         if advance and self._sensor_noise:
             for i in np.flatnonzero((self._s_noise[sensor_ids] > 0) & np.isfinite(values)):
                 s = sensor_ids[i]

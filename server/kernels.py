@@ -52,7 +52,12 @@ def ray_distance(ox, oy, dx, dy, segments, best):
     """Distance along a ray to the nearest segment, if nearer than ``best``."""
     for j in range(segments.shape[0]):
         ax, ay = segments[j, 0], segments[j, 1]
-        ex, ey = segments[j, 2] - ax, segments[j, 3] - ay
+        bx, by = segments[j, 2], segments[j, 3]
+        # a segment whose box lies further than ``best`` in x or y cannot be nearer
+        if (ax - ox > best and bx - ox > best) or (ox - ax > best and ox - bx > best) or \
+                (ay - oy > best and by - oy > best) or (oy - ay > best and oy - by > best):
+            continue
+        ex, ey = bx - ax, by - ay
         denom = dx * ey - dy * ex
         if denom == 0.0:
             continue
@@ -104,8 +109,9 @@ def point_distances(points, segments):
 
 
 @_jit
-def sense(pose, s_robot, s_mount, r_start, r_count, r_angle, due, segments):
-    """The nearest hit over each due sensor's rays, from its mount on its robot."""
+def sense(pose, s_robot, s_mount, r_start, r_count, r_angle, due, segments, s_max):
+    """The nearest hit within range over each due sensor's rays, from its mount on its
+    robot (+inf when nothing is within the sensor's max range)."""
     nearest = np.empty(due.shape[0])
     for j in range(due.shape[0]):
         s = due[j]
@@ -114,11 +120,12 @@ def sense(pose, s_robot, s_mount, r_start, r_count, r_angle, due, segments):
         mx, my, mt = s_mount[s, 0], s_mount[s, 1], s_mount[s, 2]
         c, si = math.cos(th), math.sin(th)
         ox, oy = x + c * mx - si * my, y + si * mx + c * my
-        best = math.inf
+        reach = s_max[s] * (1.0 + 1e-9) + 1e-9  # nothing further matters: it is no return
+        best = reach
         for q in range(r_start[s], r_start[s] + r_count[s]):
             a = th + mt + r_angle[q]
             best = ray_distance(ox, oy, math.cos(a), math.sin(a), segments, best)
-        nearest[j] = best
+        nearest[j] = best if best < reach else math.inf
     return nearest
 
 
