@@ -166,6 +166,18 @@ class Scene:
         return robot
 
     # ------------------------------------------------------------------ streams (callbacks)
+    def _update(self, robot_id: str | None, message, apply) -> None:
+        """Apply a decoded, checked message to its robot's record and flag the change."""
+        with self.lock:
+            robot = self._record(robot_id)
+            if robot is None:
+                return
+            apply(robot, message)
+            robot.dirty = True
+            listed = robot.listed
+        if listed:
+            self._mark()
+
     def on_odom(self, robot_id: str | None, data: bytes) -> None:
         odom = self._decode(data, Odometry)
         if odom is None:
@@ -174,16 +186,7 @@ class Scene:
                 and _finite(odom.linear) and _finite(odom.angular) and _finite(odom.stamp)):
             self._bad()
             return
-        with self.lock:
-            robot = self._record(robot_id)
-            if robot is None:
-                return
-            robot.x, robot.y, robot.theta = odom.x, odom.y, odom.theta
-            robot.linear, robot.angular, robot.stamp = odom.linear, odom.angular, odom.stamp
-            robot.dirty = True
-            listed = robot.listed
-        if listed:
-            self._mark()
+        self._update(robot_id, odom, _apply_odom)
 
     def on_sonar(self, robot_id: str | None, sensor: str, data: bytes) -> None:
         reading = self._decode(data, Range)
@@ -192,44 +195,18 @@ class Scene:
         if math.isnan(reading.range) or not _finite(reading.stamp):
             self._bad()
             return
-        with self.lock:
-            robot = self._record(robot_id)
-            if robot is None:
-                return
-            robot.readings[sensor] = reading.range
-            robot.dirty = True
-            listed = robot.listed
-        if listed:
-            self._mark()
+        self._update(robot_id, reading,
+                     lambda robot, r: robot.readings.__setitem__(sensor, r.range))
 
     def on_state(self, robot_id: str | None, data: bytes) -> None:
         state = self._decode(data, RobotState)
-        if state is None:
-            return
-        with self.lock:
-            robot = self._record(robot_id)
-            if robot is None:
-                return
-            robot.behaviour, robot.tracked_sonar = state.behaviour, state.tracked_sonar
-            robot.zone = state.zone
-            robot.dirty = True
-            listed = robot.listed
-        if listed:
-            self._mark()
+        if state is not None:
+            self._update(robot_id, state, _apply_state)
 
     def on_collision(self, robot_id: str | None, data: bytes) -> None:
         event = self._decode(data, Collision)
-        if event is None:
-            return
-        with self.lock:
-            robot = self._record(robot_id)
-            if robot is None:
-                return
-            robot.collisions = max(robot.collisions, event.count)
-            robot.dirty = True
-            listed = robot.listed
-        if listed:
-            self._mark()
+        if event is not None:
+            self._update(robot_id, event, _apply_collision)
 
     def on_clock(self, data: bytes) -> None:
         clock = self._decode(data, Clock)
@@ -449,3 +426,17 @@ class Scene:
         with self.lock:
             return all(name in r.readings for r in self.robots.values() if r.listed
                        for name, _ in r.sonars)
+
+
+def _apply_odom(robot: RobotView, odom: Odometry) -> None:
+    robot.x, robot.y, robot.theta = odom.x, odom.y, odom.theta
+    robot.linear, robot.angular, robot.stamp = odom.linear, odom.angular, odom.stamp
+
+
+def _apply_state(robot: RobotView, state: RobotState) -> None:
+    robot.behaviour, robot.tracked_sonar, robot.zone = (state.behaviour, state.tracked_sonar,
+                                                        state.zone)
+
+
+def _apply_collision(robot: RobotView, event: Collision) -> None:
+    robot.collisions = max(robot.collisions, event.count)
