@@ -82,6 +82,7 @@ class RobotOptions:
     region: Region | None = None
     seed: int | None = None
     spawn_timeout: float = 30.0
+    respawn_after: float = 3.0  # wall s without a reading before asking for the body again
 
 
 class RobotNode:
@@ -132,17 +133,32 @@ class RobotNode:
         ]
 
     def run(self, stop: threading.Event) -> None:
-        """Step the controller on each new sensor tick until ``stop`` is set."""
+        """Step the controller on each new sensor tick until ``stop`` is set.
+
+        Silence for ``respawn_after`` seconds asks the server for the body again: a
+        restarted server has forgotten it (a server that still has it says "duplicate").
+        """
         last_stamp = -math.inf
         last_state, last_state_time = None, -math.inf
+        heard = time.monotonic()
         while not stop.is_set():
             if not self.readings.arrived.wait(0.1):
+                if time.monotonic() - heard > self.options.respawn_after:
+                    heard = time.monotonic()
+                    if self._respawn():
+                        last_stamp, last_state = -math.inf, None
                 continue
             self.readings.arrived.clear()
+            heard = time.monotonic()
             snapshot = self._wait_for_siblings(stop)
             if not snapshot:
                 continue
             stamp = max(r.stamp for r in snapshot.values())
+            if stamp < last_stamp - 1.0:  # the clock went back: a new world (reset server)
+                log.info("%s: simulated time went back to %.2f s: starting again",
+                         self.robot_id, stamp)
+                self.controller.reset()
+                last_stamp, last_state = -math.inf, None
             if stamp <= last_stamp:
                 continue
             last_stamp = stamp
@@ -161,6 +177,25 @@ class RobotNode:
             if changed or stamp - last_state_time >= STATE_PERIOD:
                 self._state.put(encode(state))
                 last_state, last_state_time = state, stamp
+
+    def _respawn(self) -> bool:
+        """Ask for this robot's body again, under the same id; True if a new one was made."""
+        request = SpawnRequest(self.robot_id, self.description, self.options.region, None,
+                               self.options.seed)
+        try:
+            replies = list(self.session.get(keys.spawn_key(self.prefix),
+                                            payload=encode(request), timeout=1.0))
+        except zenoh.ZError:
+            return False
+        for reply in replies:
+            if reply.ok is None:
+                return False  # e.g. a duplicate id: the server still has the body
+            spawned = decode(reply.ok.payload.to_bytes(), Spawned)
+            self.controller.reset()
+            log.info("%s: the server had lost the body: spawned again at (%.3f, %.3f, %.3f)",
+                     self.robot_id, spawned.pose.x, spawned.pose.y, spawned.pose.theta)
+            return True
+        return False
 
     def _wait_for_siblings(self, stop: threading.Event) -> dict[str, Range]:
         """The readings of the newest tick: wait briefly for the other sonars expected at it

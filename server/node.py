@@ -57,6 +57,7 @@ log = logging.getLogger("wallsim.server")
 
 MAX_CATCH_UP = 0.25  # s of simulated time: further behind than this, the clock re-anchors
 CHANNEL_DEPTH = 65536
+LATE_COMMANDS = 2.0  # wall s after a delete during which its robot's commands are dropped quietly
 
 
 @dataclass
@@ -132,6 +133,7 @@ class ServerNode:
                                                    sample.payload.to_bytes())))
         self._tokens: set[str] = set()        # ids whose liveliness token is present
         self._spawned_at: dict[str, float] = {}  # wall time of each spawn, for lockstep
+        self._deleted_at: dict[str, float] = {}  # wall time of each delete (late commands)
         self._answers: dict[str, int] = {}    # lockstep: robot id -> the seq it must answer
         self._alive = session.liveliness().declare_subscriber(keys.any_alive(p), fifo(4096),
                                                               history=True)
@@ -297,8 +299,9 @@ class ServerNode:
             self.rejected.count("non_finite", f"{key}: {twist.linear}, {twist.angular}")
             return
         if robot_id not in self.world:
-            self.rejected.count("unknown_robot", key)
-            return
+            if time.monotonic() - self._deleted_at.get(robot_id, -math.inf) > LATE_COMMANDS:
+                self.rejected.count("unknown_robot", key)
+            return  # a last stop command that the delete overtook is not an error
         if self.options.lockstep and robot_id in self._answers:
             if twist.seq != self._answers[robot_id]:
                 return  # an answer to an earlier tick: the robot is catching up
@@ -454,6 +457,10 @@ class ServerNode:
 
     def _remove(self, robot_id: str, why: str) -> None:
         self.world.remove(robot_id)
+        now = time.monotonic()
+        self._deleted_at = {rid: t for rid, t in self._deleted_at.items()
+                            if now - t <= LATE_COMMANDS}
+        self._deleted_at[robot_id] = now
         self._answers.pop(robot_id, None)
         self._spawned_at.pop(robot_id, None)
         link = self._links.pop(robot_id, None)

@@ -18,7 +18,8 @@ from common.maps import load_map
 from common.messages import Collision, Odometry, RobotState
 from robot.controller import load_params
 from server.raycast import point_segment_distance
-from support import MAPS, Inbox, running_server, status, stop_process, wallsim
+from support import (MAPS, Inbox, free_endpoint, open_client, running_server, status,
+                     stop_process, wait_for_server, wallsim)
 
 P = keys.DEFAULT_PREFIX
 FOLLOW_FOR = 120.0  # simulated seconds of following that each robot must show
@@ -121,3 +122,41 @@ def test_bad_robot_arguments_fail_with_one_line(tmp_path):
         assert child.wait(20) == 2
         lines = (tmp_path / "bad.log").read_text().strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0]
+
+
+def test_a_robot_survives_a_server_restart(tmp_path):
+    """The server goes away and a new one comes up on the same endpoint: the robot spawns
+    its body again by itself, drives it, and still leaves no ghost when it dies."""
+    endpoint = free_endpoint()
+    first = wallsim("server", "--map", str(MAPS / "dd.yaml"), "-l", endpoint,
+                    log=tmp_path / "server1.log")
+    robot = wallsim("robot", "--id", "phoenix", "-e", endpoint, log=tmp_path / "robot.log")
+    second = None
+    try:
+        session = open_client(endpoint)
+        try:
+            wait_for_server(session)
+            wait_until_listed(session, "phoenix", timeout=20)
+        finally:
+            session.close()
+        stop_process(first)
+        second = wallsim("server", "--map", str(MAPS / "dd.yaml"), "-l", endpoint,
+                         log=tmp_path / "server2.log")
+        session = open_client(endpoint)
+        try:
+            wait_for_server(session)
+            commands = Inbox(session, keys.cmd_vel_key(P, "phoenix"))
+            wait_until_listed(session, "phoenix", timeout=20)  # re-spawned, not restarted
+            commands.next(timeout=10)  # and driving again
+            assert robot.poll() is None
+            robot.send_signal(signal.SIGKILL)
+            robot.wait(5)
+            assert wait_until_listed(session, "phoenix", present=False, timeout=5) < 1.0
+        finally:
+            session.close()
+        assert "spawned again" in (tmp_path / "robot.log").read_text()
+    finally:
+        stop_process(robot)
+        if second is not None:
+            stop_process(second)
+        stop_process(first)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import msgpack
 import pytest
@@ -196,3 +197,16 @@ def test_descriptions_are_served_per_robot(server):
     assert keys.description_key(P, "described") in {str(r.key_expr) for r in replies}
     assert query(session, keys.description_key(P, "nobody"), timeout=1.0) is None
     query(session, keys.delete_key(P), DeleteRequest("described"))
+
+
+def test_a_stop_command_overtaken_by_the_delete_is_not_an_error(server):
+    _, _, session = server
+    spawned(session, id="leaving", pose=Pose(2.0, 2.0, 0.0))
+    assert query(session, keys.delete_key(P), DeleteRequest("leaving"))[0] == "ok"
+    before = status(session).rejected.get("unknown_robot", 0)
+    drive(session, "leaving", 0.0)  # the client's last stop, arriving after its delete
+    drive(session, "never-was", 0.0)  # a robot that never existed: counted
+    deadline = time.monotonic() + 5
+    while status(session).rejected.get("unknown_robot", 0) == before:
+        assert time.monotonic() < deadline, "the unknown robot's command was never counted"
+    assert status(session).rejected.get("unknown_robot", 0) == before + 1
