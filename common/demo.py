@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import socket
 import subprocess
@@ -27,9 +26,9 @@ from common import keys
 from common.errors import WallsimError
 from common.maps import load_map
 from common.messages import Clock, Collision, Odometry, Range, RobotState, ServerStatus, decode
+from common.processes import PROJECT_ROOT, start_wallsim, stop_all
 from common.zconfig import add_zenoh_arguments, make_config
 
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_MAP = "maps/dd.yaml"
 LIMIT_FRACTIONS = (1 / 8, 7 / 8)  # [minLimit, maxLimit] as fractions of the sonar range
 
@@ -175,10 +174,7 @@ class Processes:
         self.children: list[tuple[str, subprocess.Popen]] = []
 
     def start(self, name: str, argv: list[str]) -> subprocess.Popen:
-        log = open(self.log_dir / f"{name}.log", "wb")
-        child = subprocess.Popen([sys.executable, "-m", "common.cli", *argv], stdout=log,
-                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                 cwd=PROJECT_ROOT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        child = start_wallsim(argv, open(self.log_dir / f"{name}.log", "wb"))
         self.children.append((name, child))
         return child
 
@@ -187,16 +183,7 @@ class Processes:
         viewers = [c for c in self.children if c[0] == "viewer"]
         servers = [c for c in self.children if c[0] == "server"]
         for group in (robots, viewers, servers):
-            for _, child in group:
-                if child.poll() is None:
-                    child.send_signal(signal.SIGTERM)
-            deadline = time.monotonic() + timeout
-            for _, child in group:
-                try:
-                    child.wait(max(0.1, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    child.kill()
-                    child.wait()
+            stop_all([child for _, child in group], timeout)
 
 
 def add_arguments(parser) -> None:

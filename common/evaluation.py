@@ -10,9 +10,6 @@ from __future__ import annotations
 
 import math
 import queue
-import signal
-import subprocess
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -33,8 +30,8 @@ from common.messages import (
     decode,
     encode,
 )
+from common.processes import start_wallsim, stop
 
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
 EPISODE_ROBOT = "robot0"
 
 
@@ -112,7 +109,7 @@ class LockstepServer:
         if description is not None:
             argv += ["--description", str(description)]
         self.log = open(log_path, "ab")
-        self.process = _start(argv, self.log)
+        self.process = start_wallsim(argv, self.log)
         deadline = time.monotonic() + 30
         self.session = None
         while self.session is None:
@@ -137,7 +134,7 @@ class LockstepServer:
     def close(self) -> None:
         if self.session is not None:
             self.session.close()
-        _stop(self.process)
+        stop(self.process)
         self.log.close()
 
 
@@ -185,7 +182,7 @@ def run_zenoh(spec: EpisodeSpec, server: LockstepServer, log_path: Path,
     if params is not None:
         argv += ["--params", str(params)]
     with open(log_path, "ab") as log:
-        robot = _start(argv, log)
+        robot = start_wallsim(argv, log)
         try:
             while True:
                 try:
@@ -199,7 +196,7 @@ def run_zenoh(spec: EpisodeSpec, server: LockstepServer, log_path: Path,
                 record.t.append(odom.stamp)
                 record.xy.append((odom.x, odom.y))
         finally:
-            _stop(robot)
+            stop(robot)
             for subscriber in subscribers:
                 subscriber.undeclare()
     record.tracked = _tracked_at(record)
@@ -211,21 +208,6 @@ def _tracked_at(record: EpisodeRecord) -> list[bool]:
     if record.found_wall_at is None:
         return [False] * len(record.t)
     return [t >= record.found_wall_at for t in record.t]
-
-
-def _start(argv: list[str], log) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "common.cli", *argv], cwd=PROJECT_ROOT,
-                            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-
-
-def _stop(child: subprocess.Popen, timeout: float = 5.0) -> None:
-    if child.poll() is None:
-        child.send_signal(signal.SIGTERM)
-        try:
-            child.wait(timeout)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.wait()
 
 
 def as_arrays(record: EpisodeRecord) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

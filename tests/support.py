@@ -7,12 +7,9 @@ never by sleeping for a guessed time.
 
 from __future__ import annotations
 
-import os
 import queue
-import signal
 import socket
 import subprocess
-import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -21,6 +18,7 @@ import zenoh
 
 from common import keys
 from common.messages import ServerStatus, decode, encode
+from common.processes import start_wallsim, stop
 from common.zconfig import make_config
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -35,21 +33,11 @@ def free_endpoint() -> str:
 
 def wallsim(*argv: str, log: Path | None = None, **kwargs) -> subprocess.Popen:
     """Start ``wallsim ARGV`` as a child process (its output goes to ``log``)."""
-    out = open(log, "wb") if log else subprocess.DEVNULL
-    return subprocess.Popen([sys.executable, "-m", "common.cli", *argv], cwd=ROOT,
-                            stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"}, **kwargs)
+    return start_wallsim(argv, open(log, "wb") if log else None, **kwargs)
 
 
 def stop_process(child: subprocess.Popen, timeout: float = 5.0) -> int:
-    if child.poll() is None:
-        child.send_signal(signal.SIGTERM)
-        try:
-            child.wait(timeout)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.wait()
-    return child.returncode
+    return stop(child, timeout)
 
 
 def client_config(endpoint: str) -> zenoh.Config:
