@@ -91,6 +91,13 @@ class Network:
         outer = f"v{self.tag}{list(self.hosts).index(name)}"
         ip("link", "set", outer, "up" if up else "down", ns=self.hub)
 
+    def service_hosts(self, names) -> dict[str, str]:
+        """A host per service, each resolving every service's name (as compose does)."""
+        addresses = {name: self.host(name) for name in names}
+        for name in names:
+            self.write_hosts(name, addresses)
+        return addresses
+
     def write_hosts(self, name: str, entries: dict[str, str]) -> None:
         """``/etc/netns/<ns>/hosts``: names that ``ip netns exec`` resolves in that host."""
         folder = Path("/etc/netns") / self.namespace(name)

@@ -62,9 +62,7 @@ def test_the_compose_demo_runs_as_described(tmp_path):
     net = netns.Network()
     processes = []
     try:
-        addresses = {name: net.host(name) for name in spec}
-        for name in spec:
-            net.write_hosts(name, addresses)
+        addresses = net.service_hosts(spec)
         order = ["router", "server", *[n for n in spec if n not in ("router", "server")]]
         for name in order:
             processes.append(net.wallsim(name, service_argv(spec[name]),

@@ -516,9 +516,7 @@ def test_the_secure_compose_profile_runs(tmp_path):
     net = netns.Network()
     processes = []
     try:
-        addresses = {name: net.host(name) for name in spec}
-        for name in spec:
-            net.write_hosts(name, addresses)
+        addresses = net.service_hosts(spec)
 
         def start(name: str):
             argv = [a.replace("/secure/", f"{out}/") for a in _argv(spec[name])]
