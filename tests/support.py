@@ -10,6 +10,7 @@ from __future__ import annotations
 import queue
 import socket
 import subprocess
+import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -34,6 +35,13 @@ def free_endpoint() -> str:
 def wallsim(*argv: str, log: Path | None = None, **kwargs) -> subprocess.Popen:
     """Start ``wallsim ARGV`` as a child process (its output goes to ``log``)."""
     return start_wallsim(argv, open(log, "wb") if log else None, **kwargs)
+
+
+def run_wallsim(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    """``wallsim ARGV`` to completion, its output captured as text."""
+    return subprocess.run([sys.executable, "-m", "common.cli", *argv], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout,
+                          stdin=subprocess.DEVNULL)
 
 
 def stop_process(child: subprocess.Popen, timeout: float = 5.0) -> int:

@@ -4,15 +4,12 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 
-from support import ROOT
+from support import run_wallsim
 
 
 def demo(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "common.cli", "demo", *argv], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL)
+    return run_wallsim("demo", *argv, timeout=timeout)
 
 
 def test_headless_demo_writes_its_figures(tmp_path):

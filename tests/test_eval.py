@@ -6,25 +6,22 @@ import csv
 import json
 import math
 import subprocess
-import sys
 
 import numpy as np
 import pytest
+from support import MAPS, free_endpoint, run_wallsim
 
 from common.description import load_description
 from common.evaluation import EpisodeSpec, LockstepServer, run_inproc, run_zenoh
 from common.maps import load_map
 from robot.controller import load_params
 from server.faults import parse_fault
-from support import MAPS, ROOT, free_endpoint
 
 DD = MAPS / "dd.yaml"
 
 
 def wallsim_eval(*argv: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "common.cli", "eval", *argv], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL)
+    return run_wallsim("eval", *argv, timeout=timeout)
 
 
 @pytest.fixture(scope="module")

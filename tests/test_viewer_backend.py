@@ -22,14 +22,37 @@ from pathlib import Path
 from urllib.parse import urlsplit
 
 import pytest
+from support import (
+    MAPS,
+    ROOT,
+    Inbox,
+    free_endpoint,
+    query,
+    run_wallsim,
+    running_server,
+    status,
+    stop_process,
+    wallsim,
+)
 
 from common import keys
-from common.messages import (DeleteRequest, Error, MapInfo, Odometry, Pose, Range,
-                             RobotDescription, SensorDescription, ServerStatus, Spawned,
-                             SpawnRequest, Twist, decode, encode)
+from common.messages import (
+    DeleteRequest,
+    Error,
+    MapInfo,
+    Odometry,
+    Pose,
+    Range,
+    RobotDescription,
+    SensorDescription,
+    ServerStatus,
+    Spawned,
+    SpawnRequest,
+    Twist,
+    decode,
+    encode,
+)
 from common.viewer.scene import Scene
-from support import (MAPS, ROOT, Inbox, free_endpoint, query, running_server, status,
-                     stop_process, wallsim)
 
 P = keys.DEFAULT_PREFIX
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -174,9 +197,7 @@ def spawned(session, **fields) -> Spawned:
 
 
 def run_view(*argv: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "common.cli", "view", *argv], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL)
+    return run_wallsim("view", *argv, timeout=timeout)
 
 
 # ---------------------------------------------------------------------- fixtures
