@@ -1,7 +1,7 @@
 """The world engine: robots' bodies, kinematics, collisions and sonars. No Zenoh here.
 
-State is kept as arrays (one row per robot, one per sensor, one per ray) so that a tick is a
-handful of NumPy expressions whatever the robot count. ``World.step(dt)`` advances whole
+State is kept as arrays (one row per robot, one per sensor, one per ray) so that a batch of
+ticks is a few calls to the compiled loops of ``server/kernels.py`` whatever the robot count. ``World.step(dt)`` advances whole
 physics ticks (fixed rate, 50 Hz by default) and returns what happened: sonar readings that
 fell due and collision events. Everything random comes from seeded generators, so a run is
 deterministic for its seeds.
