@@ -29,7 +29,7 @@ from common.maps import load_map  # noqa: E402
 from common.messages import Pose  # noqa: E402
 from robot.controller import WallFollower, load_params, sonars_of  # noqa: E402
 from server.engine import World  # noqa: E402
-from server.raycast import point_segment_distance  # noqa: E402
+from server.geometry import point_segment_distance  # noqa: E402
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
 

@@ -16,10 +16,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common.demo import free_port  # noqa: E402
+from lab.demo import free_port  # noqa: E402
 from common.description import load_description  # noqa: E402
-from common.eval_cli import _init_worker, _run_one_inproc  # noqa: E402
-from common.evaluation import EpisodeSpec, LockstepServer, run_inproc, run_zenoh  # noqa: E402
+from lab.eval import _init_worker, _run_one_inproc  # noqa: E402
+from lab.episodes import EpisodeSpec, LockstepServer, run_inproc, run_zenoh  # noqa: E402
 from common.maps import load_map  # noqa: E402
 from robot.controller import load_params  # noqa: E402
 

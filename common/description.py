@@ -9,8 +9,7 @@ import msgspec
 from common.errors import WallsimError
 from common.messages import RobotDescription
 
-# A file path, not an import: the server reads the default robot without importing `robot`.
-DESCRIPTIONS_DIR = Path(__file__).resolve().parent.parent / "robot" / "descriptions"
+DESCRIPTIONS_DIR = Path(__file__).resolve().parent / "descriptions"
 DEFAULT_DESCRIPTION = DESCRIPTIONS_DIR / "default.yaml"
 
 

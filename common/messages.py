@@ -183,13 +183,23 @@ class Clock(Struct):
     realtime_factor: float
 
 
+SEARCHING = "searching"  # RobotState.mode: looking for a wall...
+FOLLOWING = "following"  # ...or following one (the controller's own mode, never guessed)
+MODES = (SEARCHING, FOLLOWING)
+
+
 class RobotState(Struct):
-    """What a robot's controller is doing (published by the robot client)."""
+    """What a robot's controller is doing (published by the robot client).
+
+    ``mode`` is the controller's mode (``searching`` or ``following``); readers colour and
+    count by it, never by behaviour names. None from clients older than the field.
+    """
 
     stamp: float
     behaviour: str
     tracked_sonar: str | None = None
     zone: str | None = None
+    mode: str | None = None
 
 
 _encoder = msgspec.msgpack.Encoder()

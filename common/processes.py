@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -18,11 +19,23 @@ from pathlib import Path
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 
 
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free on ``host`` now (the OS picks it; another process may take it later)."""
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def free_endpoint(host: str = "127.0.0.1") -> str:
+    """A Zenoh endpoint on a free loopback port: ``tcp/127.0.0.1:<port>``."""
+    return f"tcp/{host}:{free_port(host)}"
+
+
 def start_wallsim(argv: Sequence[str], log=None, **kwargs) -> subprocess.Popen:
     """``wallsim ARGV`` as a child (output to the open file ``log``, or nowhere)."""
     kwargs.setdefault("cwd", PROJECT_ROOT)
     kwargs.setdefault("env", {**os.environ, "PYTHONUNBUFFERED": "1"})
-    return subprocess.Popen([sys.executable, "-m", "common.cli", *argv],
+    return subprocess.Popen([sys.executable, "-m", "lab.cli", *argv],
                             stdout=log if log is not None else subprocess.DEVNULL,
                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, **kwargs)
 

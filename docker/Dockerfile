@@ -15,6 +15,8 @@ COPY pyproject.toml README.md ./
 COPY common ./common
 COPY server ./server
 COPY robot ./robot
+COPY viewer ./viewer
+COPY lab ./lab
 COPY maps ./maps
 RUN pip install --no-compile . \
  && chown -R wallsim:wallsim /app

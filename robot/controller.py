@@ -41,14 +41,15 @@ from pathlib import Path
 
 import msgspec
 
+from common import messages
 from common.errors import WallsimError
 
 PARAMS_FILE = Path(__file__).resolve().parent / "params" / "wall_follower.yaml"
 
 
-class Mode(StrEnum):
-    SEARCHING = "searching"
-    FOLLOWING = "following"
+class Mode(StrEnum):  # the values of RobotState.mode on the wire
+    SEARCHING = messages.SEARCHING
+    FOLLOWING = messages.FOLLOWING
 
 
 class Zone(StrEnum):
@@ -73,11 +74,13 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     lost_after: float = 12.0      # s too far / out of range before the wall is given up
     # Beyond the paper (off by default): the untracked sonar may still veto a collision
     guard: bool = False
-    # thresholds as fractions of the tracked sonar's max range R (the paper's R/8 ... 7R/8)
-    min_limit: float = 1 / 8
-    min_range: float = 2 / 8
-    max_range: float = 4 / 8
-    max_limit: float = 7 / 8
+    # The paper's thresholds, as fractions of the tracked sonar's max range R (R/8, R/4,
+    # R/2, 7R/8): the one source of these numbers. ``Thresholds`` holds them in metres, under
+    # the paper's names (minLimit, minRange, maxRange, maxLimit).
+    min_limit_fraction: float = 1 / 8
+    min_range_fraction: float = 2 / 8
+    max_range_fraction: float = 4 / 8
+    max_limit_fraction: float = 7 / 8
 
 
 @dataclass(frozen=True)
@@ -90,8 +93,9 @@ class Thresholds:
 
     @classmethod
     def for_range(cls, max_range: float, params: ControllerParams) -> Thresholds:
-        return cls(params.min_limit * max_range, params.min_range * max_range,
-                   params.max_range * max_range, params.max_limit * max_range, max_range)
+        return cls(params.min_limit_fraction * max_range, params.min_range_fraction * max_range,
+                   params.max_range_fraction * max_range, params.max_limit_fraction * max_range,
+                   max_range)
 
     def zone(self, reading: float | None) -> Zone:
         if reading is None or math.isnan(reading) or reading >= self.out_of_range:
@@ -400,6 +404,9 @@ class WallFollower:
         state.time = percept.time
 
 
+RENAMED = ("min_limit", "min_range", "max_range", "max_limit")  # before: fractions of R
+
+
 def load_params(path: str | Path | None = None) -> ControllerParams:
     """Controller parameters from YAML (the shipped defaults when path is None)."""
     path = Path(path) if path is not None else PARAMS_FILE
@@ -408,29 +415,22 @@ def load_params(path: str | Path | None = None) -> ControllerParams:
     except FileNotFoundError:
         raise WallsimError(path, "no such file") from None
     except msgspec.ValidationError as exc:
-        raise WallsimError(path, str(exc)) from None
+        message = str(exc)
+        for old in RENAMED:
+            if f"unknown field `{old}`" in message:
+                message = f"{old}: renamed {old}_fraction (a fraction of the sonar's range R)"
+        raise WallsimError(path, message) from None
     except msgspec.DecodeError as exc:
         raise WallsimError(path, f"invalid YAML: {exc}") from None
-    fractions = (params.min_limit, params.min_range, params.max_range, params.max_limit)
+    fractions = (params.min_limit_fraction, params.min_range_fraction,
+                 params.max_range_fraction, params.max_limit_fraction)
     if not all(0 < a < b for a, b in zip(fractions, fractions[1:] + (1.0 + 1e-12,))):
-        raise WallsimError(path, "thresholds must satisfy 0 < min_limit < min_range < "
-                           "max_range < max_limit <= 1")
+        raise WallsimError(path, "thresholds must satisfy 0 < min_limit_fraction < "
+                           "min_range_fraction < max_range_fraction < max_limit_fraction <= 1")
     for name in ("fast_linear", "low_linear", "angular", "search_start_linear"):
         if not getattr(params, name) > 0:
             raise WallsimError(path, f"{name}: expected a positive number")
     return params
-
-
-STALE_PERIODS = 3.0  # a reading older than this many sensor periods counts as missing
-
-
-def fresh_readings(latest: Mapping[str, tuple[float, float]], now: float,
-                   periods: Mapping[str, float]) -> dict[str, float | None]:
-    """The controller's input from the latest (stamp, range) of each sonar: a reading older
-    than three sensor periods is passed as None (missing), as a silent sonar would be."""
-    return {name: (value if now - stamp <= STALE_PERIODS * periods.get(name, 0.1) + 1e-9
-                   else None)
-            for name, (stamp, value) in latest.items()}
 
 
 def sonars_of(description) -> list[Sonar]:
@@ -439,5 +439,5 @@ def sonars_of(description) -> list[Sonar]:
 
 
 __all__ = ["WallFollower", "ControllerParams", "ControllerState", "Command", "Sonar", "Zone",
-           "Mode", "Thresholds", "load_params", "sonars_of", "fresh_readings", "arbitrate",
+           "Mode", "Thresholds", "load_params", "sonars_of", "arbitrate",
            "LAYERS"]

@@ -20,6 +20,7 @@ import zenoh
 from common import keys
 from common.description import load_description
 from common.errors import WallsimError
+from common.args import add_region_arguments, region_from_args
 from common.logs import RateLimitedLog, setup_logging
 from common.messages import (
     DeleteRequest,
@@ -34,8 +35,16 @@ from common.messages import (
     decode,
     encode,
 )
-from common.zconfig import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args, stop_on_signals
-from robot.controller import WallFollower, fresh_readings, load_params, sonars_of
+from common.session import (
+    DEFAULT_ENDPOINT,
+    Stopped,
+    add_zenoh_arguments,
+    config_from_args,
+    open_session,
+    stop_on_signals,
+)
+from robot.controller import load_params
+from robot.pilot import Pilot
 
 log = logging.getLogger("wallsim.robot")
 
@@ -86,16 +95,16 @@ class RobotOptions:
 
 
 class RobotNode:
-    def __init__(self, session: zenoh.Session, description: RobotDescription,
-                 controller: WallFollower, options: RobotOptions):
+    def __init__(self, session: zenoh.Session, description: RobotDescription, pilot: Pilot,
+                 options: RobotOptions):
         self.session = session
         self.description = description
-        self.controller = controller
+        self.pilot = pilot
         self.options = options
         self.prefix = options.prefix
         self.robot_id: str | None = None
         self.readings = LatestReadings()
-        self._periods = {s.name: 1.0 / s.rate for s in description.sensors}
+        self._periods = pilot.readings.periods
         self._entities: list = []  # keep every declared entity referenced
 
     # ------------------------------------------------------------------ life cycle
@@ -116,7 +125,7 @@ class RobotNode:
                 raise WallsimError("spawn", f"no server answered on {keys.spawn_key(self.prefix)}"
                                    f" within {self.options.spawn_timeout:g} s")
             stop.wait(0.5)
-        raise KeyboardInterrupt
+        raise Stopped()
 
     def _attach(self, robot_id: str) -> None:
         self.robot_id = robot_id
@@ -157,15 +166,14 @@ class RobotNode:
             if stamp < last_stamp - 1.0:  # the clock went back: a new world (reset server)
                 log.info("%s: simulated time went back to %.2f s: starting again",
                          self.robot_id, stamp)
-                self.controller.reset()
+                self.pilot.reset()
                 last_stamp, last_state = -math.inf, None
             if stamp <= last_stamp:
                 continue
             last_stamp = stamp
-            values = fresh_readings({name: (r.stamp, r.range) for name, r in snapshot.items()},
-                                    stamp, self._periods)
-            previous = self.controller.state.behaviour
-            command = self.controller.step(stamp, values)
+            previous = self.pilot.state.behaviour
+            command = self.pilot.step(stamp, ((name, r.stamp, r.range)
+                                              for name, r in snapshot.items()))
             seq = max(r.seq for r in snapshot.values() if r.stamp == stamp)
             self._cmd.put(encode(Twist(command.linear, command.angular, seq)))
             state = self.state_message(stamp)
@@ -191,7 +199,7 @@ class RobotNode:
             if reply.ok is None:
                 return False  # e.g. a duplicate id: the server still has the body
             spawned = decode(reply.ok.payload.to_bytes(), Spawned)
-            self.controller.reset()
+            self.pilot.reset()
             log.info("%s: the server had lost the body: spawned again at (%.3f, %.3f, %.3f)",
                      self.robot_id, spawned.pose.x, spawned.pose.y, spawned.pose.theta)
             return True
@@ -217,9 +225,9 @@ class RobotNode:
                 self.readings.arrived.clear()
 
     def state_message(self, stamp: float) -> RobotState:
-        state = self.controller.state
+        state = self.pilot.state
         return RobotState(stamp, state.behaviour, state.tracked,
-                          state.zone.value if state.zone else None)
+                          state.zone.value if state.zone else None, state.mode.value)
 
     def shutdown(self) -> None:
         """Stop the body, delete it, drop the token; quick enough for a 2 s exit."""
@@ -244,19 +252,6 @@ def _error_text(payload: bytes) -> str:
         return payload.decode("utf-8", "replace")
 
 
-def open_session_retrying(config: zenoh.Config, stop: threading.Event,
-                          timeout: float) -> zenoh.Session:
-    """Open a Zenoh session, retrying while the router is not up yet (clients fail at once)."""
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            return zenoh.open(config)
-        except zenoh.ZError as exc:
-            if time.monotonic() > deadline or stop.is_set():
-                raise WallsimError("zenoh", f"cannot open a session: {exc}") from None
-            stop.wait(0.25)
-
-
 # ---------------------------------------------------------------------- CLI
 def add_arguments(parser) -> None:
     parser.add_argument("--id", default=None, help="robot id (default: the server names it)")
@@ -264,8 +259,7 @@ def add_arguments(parser) -> None:
                         help="robot description YAML (default: the shipped default robot)")
     parser.add_argument("--params", default=None, metavar="FILE",
                         help="wall follower parameters YAML (default: the shipped defaults)")
-    parser.add_argument("--x-range", nargs=2, type=float, default=None, metavar=("MIN", "MAX"))
-    parser.add_argument("--y-range", nargs=2, type=float, default=None, metavar=("MIN", "MAX"))
+    add_region_arguments(parser)
     parser.add_argument("--seed", type=int, default=None, help="start pose seed")
     parser.add_argument("--prefix", default=keys.DEFAULT_PREFIX)
     parser.add_argument("--spawn-timeout", type=float, default=30.0, metavar="S",
@@ -273,38 +267,28 @@ def add_arguments(parser) -> None:
     add_zenoh_arguments(parser, default_mode="client", default_connect=[DEFAULT_ENDPOINT])
 
 
-def region_from_args(args) -> Region | None:
-    if args.x_range is None and args.y_range is None:
-        return None
-    if args.x_range is None or args.y_range is None:
-        raise WallsimError("--x-range/--y-range", "give both X and Y limits, or neither")
-    for flag, (lo, hi) in (("--x-range", args.x_range), ("--y-range", args.y_range)):
-        if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
-            raise WallsimError(flag, f"expected finite MIN <= MAX, got {lo} {hi}")
-    return Region(tuple(args.x_range), tuple(args.y_range))
-
-
 def run(args) -> int:
     setup_logging()
     if args.id is not None and not keys.valid_robot_id(args.id):
         raise WallsimError("--id", f"invalid robot id {args.id!r}")
     description = load_description(args.description)
-    controller = WallFollower(sonars_of(description), load_params(args.params))
+    pilot = Pilot(description, load_params(args.params))
     options = RobotOptions(args.prefix, args.id, region_from_args(args), args.seed,
                            args.spawn_timeout)
-    config = config_from_args(args)
     stop = stop_on_signals()
-    session = open_session_retrying(config, stop, args.spawn_timeout)
-    node = RobotNode(session, description, controller, options)
+    node = None
     try:
-        spawned = node.spawn(stop)
-        log.info("%s: spawned at (%.3f, %.3f, %.3f)", spawned.id, spawned.pose.x,
-                 spawned.pose.y, spawned.pose.theta)
-        node.run(stop)
-    except KeyboardInterrupt:
+        with open_session(config_from_args(args), retry_for=args.spawn_timeout,
+                          stop=stop) as session:
+            node = RobotNode(session, description, pilot, options)
+            try:
+                spawned = node.spawn(stop)
+                log.info("%s: spawned at (%.3f, %.3f, %.3f)", spawned.id, spawned.pose.x,
+                         spawned.pose.y, spawned.pose.theta)
+                node.run(stop)
+            finally:
+                node.shutdown()
+    except Stopped:
         pass
-    finally:
-        node.shutdown()
-        session.close()
-    log.info("%s: stopped", node.robot_id)
+    log.info("%s: stopped", node.robot_id if node else "robot")
     return 0

@@ -1,10 +1,19 @@
 """The world engine: robots' bodies, kinematics, collisions and sonars. No Zenoh here.
 
 State is kept as arrays (one row per robot, one per sensor, one per ray) so that a batch of
-ticks is a few calls to the compiled loops of ``server/kernels.py`` whatever the robot count. ``World.step(dt)`` advances whole
-physics ticks (fixed rate, 50 Hz by default) and returns what happened: sonar readings that
-fell due and collision events. Everything random comes from seeded generators, so a run is
-deterministic for its seeds.
+ticks is a few calls to the compiled loops of ``server/kernels.py`` whatever the robot
+count. The stepping contract (as Gymnasium's ``reset``/``step``, for many robots at once):
+
+    world.reset(seed)                    time 0, fresh generators, no robots
+    world.spawn(id, description, ...)    bodies; ``command(id, v, w)`` at any time
+    world.step(dt) -> StepResult         whole physics ticks (50 Hz by default): the sonar
+                                         readings that fell due and the collision events
+    world.step_to_next_reading()         the same, up to the next tick a sensor reads at
+
+The engine-controller loop is the last call, the readings handed to each robot's
+controller (robot/pilot.py) and its command applied before time moves on: the in-process
+episode runner, the lockstep server and a robot client differ only in transport.
+Everything random comes from seeded generators, so a run is deterministic for its seeds.
 """
 
 from __future__ import annotations
@@ -16,9 +25,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from common.messages import Pose, Region, RobotDescription, SensorDescription
-from server.faults import Fault, parse_fault  # noqa: F401  (parse_fault: for the nodes)
+from server.faults import Fault
 from server import kernels
-from server.raycast import point_segment_distance
+from server.geometry import point_segment_distance
 
 if TYPE_CHECKING:
     from common.maps import WorldMap
@@ -97,9 +106,16 @@ class World:
         self.cmd_timeout = cmd_timeout
         self.seed = seed
         self.faults = list(faults)
-        self._rng = np.random.default_rng(seed)
         self._segments = np.ascontiguousarray(world_map.segments, dtype=float).reshape(-1, 4)
         self._bounds = np.array(world_map.bounds, dtype=float)
+        self.reset(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start again: simulated time 0, fresh generators from ``seed`` (None: the world's
+        seed so far), no robots. The map, rates, timeout and faults stay."""
+        if seed is not None:
+            self.seed = seed
+        self._rng = np.random.default_rng(self.seed)
         self._ticks = 0
         self._pending = 0.0  # dt not yet worth a whole tick
         self._ids: list[str] = []
@@ -162,7 +178,7 @@ class World:
         return bool(self._free(np.array([[x, y]]), np.array([radius]))[0])
 
     # ------------------------------------------------------------------ robots
-    def place(self, radius: float, region: Region | None, rng: np.random.Generator) -> Placement:
+    def _place(self, radius: float, region: Region | None, rng: np.random.Generator) -> Placement:
         """The paper's rule: random pose in the region, 50 tries, then the default pose.
 
         The heading is random in every case; without a region the map's default start
@@ -193,7 +209,7 @@ class World:
             self._check_free(pose, description.radius)
             placement = Placement(Pose(pose.x, pose.y, float(wrap_angle(pose.theta))), False, 0)
         else:
-            placement = self.place(description.radius, region, rng)
+            placement = self._place(description.radius, region, rng)
         self._ids.append(robot_id)
         self._index[robot_id] = len(self._ids) - 1
         self._descriptions.append(description)
@@ -275,13 +291,16 @@ class World:
         result.sim_time = self.sim_time
         return result
 
-    def sense_all(self) -> list[SonarReading]:
-        """Every sonar's noise-free reading now; schedules and generators are untouched."""
-        return self._sense(np.ones(len(self._s_robot), bool), advance=False)
+    def step_to_next_reading(self) -> StepResult:
+        """Advance to the next tick at which some sensor falls due (at least one tick), and
+        return what happened: the loop's one engine call (the readings then go to each
+        robot's controller, whose commands apply before the next call)."""
+        return self.step(self.tick_dt * self._ticks_to_next_event())
 
-    def ticks_to_next_sensor(self) -> int:
-        """Whole ticks until the next tick at which some sensor falls due (at least 1)."""
-        return self._ticks_to_next_event()
+    def sense_all(self) -> list[SonarReading]:
+        """Every sonar's noise-free reading now, for tools and tests; schedules, sequence
+        numbers and generators are untouched."""
+        return self._sense(np.ones(len(self._s_robot), bool), advance=False)
 
     def _ticks_to_next_event(self) -> int:
         """Ticks until (and including) the next one at which a sensor falls due."""

@@ -20,6 +20,7 @@ import msgspec
 import zenoh
 
 from common import keys
+from common.args import check_positive
 from common.description import load_description, validate_description
 from common.errors import WallsimError
 from common.logs import RateLimitedLog, setup_logging
@@ -44,14 +45,15 @@ from common.messages import (
     encode,
     is_finite,
 )
-from common.zconfig import (
+from common.session import (
     DEFAULT_ENDPOINT,
     add_zenoh_arguments,
     config_from_args,
     open_session,
     stop_on_signals,
 )
-from server.engine import PlacementError, StepResult, World, parse_fault
+from server.engine import PlacementError, StepResult, World
+from server.faults import parse_fault
 
 log = logging.getLogger("wallsim.server")
 
@@ -156,7 +158,7 @@ class ServerNode:
         self._reset_clock = True
         while not stop.is_set():
             self.poll()
-            world = self.world  # a reset replaces it
+            world = self.world
             tick = world.tick_dt
             if self._reset_clock:
                 self._reset_clock = False
@@ -204,7 +206,7 @@ class ServerNode:
                 if ahead > 0:
                     stop.wait(min(ahead, 0.05))
                     continue
-            result = world.step(world.tick_dt * world.ticks_to_next_sensor())
+            result = world.step_to_next_reading()
             self.publish(result)
             self.publish_odometry()
             self._clock.put(encode(Clock(world.sim_time, rtf)))
@@ -343,10 +345,7 @@ class ServerNode:
         if request.seed is not None and not 0 <= request.seed < 2**63:
             self._refuse(query, "reset", "seed: expected an integer in [0, 2^63)")
             return
-        old = self.world
-        self.world = World(old.map, physics_rate=1.0 / old.tick_dt,
-                           seed=old.seed if request.seed is None else request.seed,
-                           cmd_timeout=old.cmd_timeout, faults=old.faults)
+        self.world.reset(request.seed)
         self._reset_clock = True
         log.info("reset: simulated time 0, seed %d", self.world.seed)
         query.reply(key, encode(self._status()))
@@ -494,28 +493,20 @@ def add_arguments(parser) -> None:
     add_zenoh_arguments(parser, default_mode="router", default_listen=[DEFAULT_ENDPOINT])
 
 
-def _check_positive(value: float, flag: str, allow_zero: bool = False) -> None:
-    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
-        raise WallsimError(flag, f"expected a {'non-negative' if allow_zero else 'positive'} "
-                           f"number, got {value}")
-
-
 def run(args) -> int:
     setup_logging()
-    _check_positive(args.realtime_factor, "--realtime-factor", allow_zero=True)
-    _check_positive(args.cmd_timeout, "--cmd-timeout", allow_zero=True)
-    _check_positive(args.physics_rate, "--physics-rate")
-    _check_positive(args.odom_rate, "--odom-rate")
+    check_positive(args.realtime_factor, "--realtime-factor", allow_zero=True)
+    check_positive(args.cmd_timeout, "--cmd-timeout", allow_zero=True)
+    check_positive(args.physics_rate, "--physics-rate")
+    check_positive(args.odom_rate, "--odom-rate")
+    check_positive(args.lockstep_timeout, "--lockstep-timeout")
     world_map: WorldMap = load_map(args.map)
     description = load_description(args.description)
-    _check_positive(args.lockstep_timeout, "--lockstep-timeout")
     faults = [parse_fault(text) for text in args.fault]
     world = World(world_map, physics_rate=args.physics_rate, seed=args.seed,
                   cmd_timeout=args.cmd_timeout or None, faults=faults)
-    config = config_from_args(args)
     stop = stop_on_signals()
-    session = open_session(config)
-    try:
+    with open_session(config_from_args(args)) as session:
         options = ServerOptions(args.prefix, args.realtime_factor, args.odom_rate,
                                 default_description=description, lockstep=args.lockstep,
                                 lockstep_timeout=args.lockstep_timeout)
@@ -524,7 +515,5 @@ def run(args) -> int:
                  world_map.name, len(world_map.segments), args.prefix, args.realtime_factor,
                  ", lockstep" if args.lockstep else "")
         node.run(stop)
-    finally:
-        session.close()
     log.info("stopped")
     return 0

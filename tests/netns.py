@@ -115,7 +115,7 @@ class Network:
                                 env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})})
 
     def wallsim(self, name: str, argv: list[str], log: Path, **kwargs) -> subprocess.Popen:
-        return self.run(name, [sys.executable, "-m", "common.cli", *argv], log, **kwargs)
+        return self.run(name, [sys.executable, "-m", "lab.cli", *argv], log, **kwargs)
 
     def close(self) -> None:
         for name in list(self.hosts):

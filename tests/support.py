@@ -8,7 +8,6 @@ never by sleeping for a guessed time.
 from __future__ import annotations
 
 import queue
-import socket
 import subprocess
 import sys
 import time
@@ -19,17 +18,11 @@ import zenoh
 
 from common import keys
 from common.messages import ServerStatus, decode, encode
-from common.processes import start_wallsim, stop
-from common.zconfig import make_config
+from common.processes import free_endpoint, start_wallsim, stop
+from common.session import make_config, open_session, wait_for_status
 
 ROOT = Path(__file__).resolve().parent.parent
 MAPS = ROOT / "maps"
-
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def wallsim(*argv: str, log: Path | None = None, **kwargs) -> subprocess.Popen:
@@ -39,7 +32,7 @@ def wallsim(*argv: str, log: Path | None = None, **kwargs) -> subprocess.Popen:
 
 def run_wallsim(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess:
     """``wallsim ARGV`` to completion, its output captured as text."""
-    return subprocess.run([sys.executable, "-m", "common.cli", *argv], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "lab.cli", *argv], cwd=ROOT,
                           capture_output=True, text=True, timeout=timeout,
                           stdin=subprocess.DEVNULL)
 
@@ -54,14 +47,7 @@ def client_config(endpoint: str) -> zenoh.Config:
 
 def open_client(endpoint: str, timeout: float = 15.0) -> zenoh.Session:
     """A client session; retries while the router is not listening yet."""
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            return zenoh.open(client_config(endpoint))
-        except zenoh.ZError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.05)  # polling a port that is not open yet: nothing to await
+    return open_session(client_config(endpoint), retry_for=timeout)
 
 
 def query(session: zenoh.Session, key: str, payload=None, timeout: float = 5.0):
@@ -82,12 +68,7 @@ def status(session: zenoh.Session, prefix: str = keys.DEFAULT_PREFIX) -> ServerS
 
 def wait_for_server(session: zenoh.Session, prefix: str = keys.DEFAULT_PREFIX,
                     timeout: float = 20.0) -> ServerStatus:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        answer = query(session, keys.status_key(prefix), timeout=1.0)
-        if answer is not None and answer[0] == "ok":
-            return decode(answer[1], ServerStatus)
-    raise TimeoutError("the server never answered its status query")
+    return wait_for_status(session, prefix, timeout)
 
 
 class Inbox:

@@ -23,6 +23,8 @@ from support import ROOT, Inbox, open_client, stop_process, wait_for_server
 
 import netns
 
+pytestmark = pytest.mark.system
+
 P = keys.DEFAULT_PREFIX
 COMPOSE = ROOT / "docker" / "compose.yaml"
 DOCKERFILE = ROOT / "docker" / "Dockerfile"

@@ -474,11 +474,11 @@ def test_a_valid_file_is_loaded(tmp_path):
     pytest.param("fast_linear: fast\n", id="wrong-type"),
     pytest.param("angular: [1, 2]\n", id="wrong-type-list"),
     pytest.param("- 1\n- 2\n", id="not-a-mapping"),
-    pytest.param("min_range: 0.6\n", id="min_range-above-max_range"),
-    pytest.param("min_limit: 0.3\n", id="min_limit-above-min_range"),
-    pytest.param("max_limit: 0.4\n", id="max_limit-below-max_range"),
-    pytest.param("max_limit: 1.5\n", id="max_limit-above-1"),
-    pytest.param("min_limit: 0\n", id="min_limit-zero"),
+    pytest.param("min_range_fraction: 0.6\n", id="min_range-above-max_range"),
+    pytest.param("min_limit_fraction: 0.3\n", id="min_limit-above-min_range"),
+    pytest.param("max_limit_fraction: 0.4\n", id="max_limit-below-max_range"),
+    pytest.param("max_limit_fraction: 1.5\n", id="max_limit-above-1"),
+    pytest.param("min_limit_fraction: 0\n", id="min_limit-zero"),
     pytest.param("fast_linear: -0.1\n", id="negative-velocity"),
     pytest.param("fast_linear: [\n", id="invalid-yaml"),
 ])
@@ -489,6 +489,25 @@ def test_a_bad_file_raises_wallsim_error_naming_it(tmp_path, text):
         load_params(path)
     assert str(path) in str(info.value)
     assert info.value.source == str(path)
+
+
+def test_an_old_threshold_name_says_what_it_was_renamed(tmp_path):
+    path = tmp_path / "old.yaml"
+    path.write_text("min_range: 0.25\n")
+    with pytest.raises(WallsimError) as info:
+        load_params(path)
+    assert "min_range: renamed min_range_fraction" in str(info.value)
+
+
+def test_the_paper_thresholds_have_one_source():
+    """The shipped params file, ControllerParams' defaults and eval's limits agree."""
+    shipped, defaults = load_params(), ControllerParams()
+    assert shipped == defaults
+    from lab.metrics import Limits
+
+    t = Thresholds.for_range(3.0, defaults)
+    assert Limits.for_range(3.0) == Limits(t.min_limit, t.min_range, t.max_range, t.max_limit)
+    assert Limits.for_range(3.0) == Limits(3 / 8, 3 / 4, 3 / 2, 21 / 8)
 
 
 def test_a_missing_file_raises_wallsim_error_naming_it(tmp_path):

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import pytest
+
 import json
 import subprocess
 
 from support import run_wallsim
+
+pytestmark = pytest.mark.system
 
 
 def demo(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -21,11 +25,14 @@ def test_headless_demo_writes_its_figures(tmp_path):
     assert report["map"].endswith("dd.yaml") and report["duration"] >= 60
     assert [r["id"] for r in report["robots"]] == ["robot0", "robot1"]
     for robot in report["robots"]:
-        assert set(robot) == {"id", "collisions", "found_wall_at", "time_in_band",
-                              "distance_travelled"}
+        assert set(robot) == {"id", "collisions", "found_wall_at", "wall", "time_in_limits",
+                              "time_in_band", "tracking_losses", "distance_travelled"}
         assert robot["collisions"] == 0
         assert robot["found_wall_at"] is not None and robot["found_wall_at"] < 30
-        assert 0.5 <= robot["time_in_band"] <= 1.0
+        # eval's measures, from the true trajectory: in [R/8, 7R/8] of the followed wall
+        assert robot["wall"] in ("wall0", "wall1")
+        assert 0.9 <= robot["time_in_limits"] <= 1.0
+        assert robot["time_in_band"] <= robot["time_in_limits"]
         assert robot["distance_travelled"] > 10
     # the summary table names every robot; the processes left their logs
     assert "robot0" in run.stdout and "robot1" in run.stdout and "collisions" in run.stdout

@@ -1,4 +1,4 @@
-"""The world engine (server/engine.py) and the ray caster (server/raycast.py).
+"""The world engine (server/engine.py) and the ray caster (server/geometry.py).
 
 Geometry tests build WorldMaps by hand so that every expected distance is exact; the
 ray-casting tests check against shapely on the shipped dd map.
@@ -7,6 +7,9 @@ ray-casting tests check against shapely on the shipped dd map.
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -15,7 +18,6 @@ import numpy as np
 import pytest
 import shapely
 
-import server.raycast as raycast
 from common.description import load_description
 from common.maps import WorldMap, load_map
 from common.messages import KinematicNoise, Pose, Region, RobotDescription, SensorDescription
@@ -28,7 +30,7 @@ from server.engine import (
     ray_offsets,
     wrap_angle,
 )
-from server.raycast import cast_rays, point_segment_distance
+from server.geometry import cast_rays, point_segment_distance
 
 ROOT = Path(__file__).resolve().parents[1]
 MAPS = ROOT / "maps"
@@ -535,21 +537,6 @@ def test_cast_rays_on_partial_map_finds_none_where_shapely_finds_none(dd_map):
     np.testing.assert_allclose(got[finite], expected[finite], rtol=0, atol=1e-6)
 
 
-def test_cast_rays_chunked_equals_unchunked(dd_map, monkeypatch):
-    rng = np.random.default_rng(13)
-    origins = rng.uniform(3, 10, (300, 2))
-    angles = rng.uniform(-math.pi, math.pi, 300)
-    directions = np.column_stack([np.cos(angles), np.sin(angles)])
-    segments = np.asarray(dd_map.segments)
-    whole = cast_rays(origins, directions, segments)
-    monkeypatch.setattr(raycast, "_CHUNK_CELLS", 7 * len(segments))  # 7 rays per chunk
-    np.testing.assert_array_equal(cast_rays(origins, directions, segments), whole)
-    points = rng.uniform(0, 14, (300, 2))
-    distances = point_segment_distance(points, segments)
-    monkeypatch.setattr(raycast, "_CHUNK_CELLS", 10**9)
-    np.testing.assert_array_equal(point_segment_distance(points, segments), distances)
-
-
 def test_cast_rays_max_distance_and_empty():
     segments = np.array([[1.0, -1.0, 1.0, 1.0], [3.0, -1.0, 3.0, 1.0]])
     origins = np.zeros((2, 2))
@@ -798,21 +785,34 @@ def test_kinematic_noise_is_seeded_and_matters():
     assert run(1, 0.0) == run(2, 0.0)
 
 
-def test_compiled_and_numpy_kernels_agree(dd_map):
-    from server import raycast
+@pytest.mark.system
+def test_plain_python_kernels_agree_with_the_compiled_ones(dd_map, tmp_path):
+    """The one fallback: without numba (NUMBA_DISABLE_JIT) the kernels run as plain Python
+    and give the compiled results."""
+    from server import kernels
 
-    assert raycast._compiled is not None, "numba is a dependency: the kernels must compile"
+    assert kernels.COMPILED, "numba is a dependency: the kernels must compile"
     rng = np.random.default_rng(42)
     xmin, ymin, xmax, ymax = dd_map.bounds
-    points = np.column_stack([rng.uniform(xmin, xmax, 2000), rng.uniform(ymin, ymax, 2000)])
-    angles = rng.uniform(-np.pi, np.pi, 2000)
+    points = np.column_stack([rng.uniform(xmin, xmax, 300), rng.uniform(ymin, ymax, 300)])
+    angles = rng.uniform(-np.pi, np.pi, 300)
     directions = np.column_stack([np.cos(angles), np.sin(angles)])
     segments = np.asarray(dd_map.segments)
-    for limit in (np.inf, 3.0):
-        compiled = raycast.cast_rays(points, directions, segments, limit)
-        plain = raycast.cast_rays_numpy(points, directions, segments, limit)
-        np.testing.assert_allclose(compiled, plain, rtol=0, atol=1e-9)
-        assert np.array_equal(np.isinf(compiled), np.isinf(plain))
-    np.testing.assert_allclose(raycast.point_segment_distance(points, segments),
-                               raycast.point_segment_distance_numpy(points, segments),
-                               rtol=0, atol=1e-9)
+    np.savez(tmp_path / "in.npz", points=points, directions=directions, segments=segments)
+    script = (
+        "import numpy as np, sys\n"
+        "from server import kernels\n"
+        "from server.geometry import cast_rays, point_segment_distance\n"
+        "assert not kernels.COMPILED or kernels.numba.config.DISABLE_JIT\n"
+        f"d = np.load({str(tmp_path / 'in.npz')!r})\n"
+        "np.savez(sys.argv[1], far=cast_rays(d['points'], d['directions'], d['segments']),\n"
+        "         near=cast_rays(d['points'], d['directions'], d['segments'], 3.0),\n"
+        "         dist=point_segment_distance(d['points'], d['segments']))\n")
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    out = tmp_path / "out.npz"
+    subprocess.run([sys.executable, "-c", script, str(out)], check=True, env=env,
+                   cwd=Path(__file__).resolve().parent.parent, timeout=120)
+    plain = np.load(out)
+    np.testing.assert_array_equal(plain["far"], cast_rays(points, directions, segments))
+    np.testing.assert_array_equal(plain["near"], cast_rays(points, directions, segments, 3.0))
+    np.testing.assert_array_equal(plain["dist"], point_segment_distance(points, segments))

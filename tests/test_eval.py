@@ -12,7 +12,7 @@ import pytest
 from support import MAPS, free_endpoint, run_wallsim
 
 from common.description import load_description
-from common.evaluation import EpisodeSpec, LockstepServer, run_inproc, run_zenoh
+from lab.episodes import EpisodeSpec, LockstepServer, run_inproc, run_zenoh
 from common.maps import load_map
 from robot.controller import load_params
 from server.faults import parse_fault
@@ -41,6 +41,7 @@ def same_run(a, b) -> None:
         (b.collisions, b.found_wall_at, b.tracking_losses)
 
 
+@pytest.mark.system
 def test_lockstep_runs_across_processes_are_deterministic(lockstep_server):
     server, logs = lockstep_server
     spec = EpisodeSpec(0, 5, 40.0)
@@ -52,6 +53,7 @@ def test_lockstep_runs_across_processes_are_deterministic(lockstep_server):
     assert other.start != first.start  # the seed picks the start
 
 
+@pytest.mark.system
 def test_inproc_equals_zenoh_for_a_seed(lockstep_server):
     server, logs = lockstep_server
     for seed in (3, 11):
@@ -63,6 +65,7 @@ def test_inproc_equals_zenoh_for_a_seed(lockstep_server):
         assert inproc.found_wall_at is not None
 
 
+@pytest.mark.system
 def test_a_silent_sonar_stops_answering_and_the_robot_carries_on(tmp_path):
     spec = EpisodeSpec(0, 2, 60.0)
     faults = [parse_fault("*:left:silent@5"), parse_fault("*:right:silent@30")]
@@ -83,6 +86,7 @@ def test_a_silent_sonar_stops_answering_and_the_robot_carries_on(tmp_path):
     assert "lockstep_timeout" not in (tmp_path / "server.log").read_text()
 
 
+@pytest.mark.system
 def test_eval_cli_writes_the_contract(tmp_path):
     out, table = tmp_path / "out.json", tmp_path / "out.csv"
     run = wallsim_eval("--map", str(DD), "--episodes", "3", "--duration", "60", "--seed", "4",
@@ -105,6 +109,7 @@ def test_eval_cli_writes_the_contract(tmp_path):
     assert "success rate 100.0%" in run.stdout
 
 
+@pytest.mark.system
 def test_jobs_do_not_change_the_results(tmp_path):
     one, two = tmp_path / "one.json", tmp_path / "two.json"
     for jobs, out in ((1, one), (2, two)):
@@ -114,6 +119,7 @@ def test_jobs_do_not_change_the_results(tmp_path):
     assert json.loads(one.read_text())["episodes"] == json.loads(two.read_text())["episodes"]
 
 
+@pytest.mark.system
 def test_plot_is_a_png(tmp_path):
     plot = tmp_path / "plot.png"
     run = wallsim_eval("--map", str(MAPS / "d.yaml"), "--episodes", "2", "--duration", "20",
@@ -122,6 +128,7 @@ def test_plot_is_a_png(tmp_path):
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.system
 @pytest.mark.parametrize("argv, needle", [
     (("--map", "missing.yaml"), "missing.yaml"),
     (("--map", str(DD), "--episodes", "0"), "--episodes"),

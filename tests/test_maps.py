@@ -42,7 +42,7 @@ walls:
 
 def wallsim(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "common.cli", *args],
+        [sys.executable, "-m", "lab.cli", *args],
         cwd=cwd,
         capture_output=True,
         text=True,
@@ -365,6 +365,7 @@ BAD_FILES = {
 }
 
 
+@pytest.mark.system
 @pytest.mark.parametrize("case", BAD_FILES, ids=list(BAD_FILES))
 def test_bad_file_gives_one_line_error_naming_file_and_field(tmp_path, case):
     files, expected = BAD_FILES[case]
@@ -381,6 +382,7 @@ def test_bad_file_gives_one_line_error_naming_file_and_field(tmp_path, case):
     assert expected in result.stderr
 
 
+@pytest.mark.system
 def test_a_folder_is_not_a_map(tmp_path):
     result = wallsim("map", "check", str(tmp_path))
     assert result.returncode == 2
@@ -390,6 +392,7 @@ def test_a_folder_is_not_a_map(tmp_path):
 # --- the CLI -----------------------------------------------------------------------------
 
 
+@pytest.mark.system
 def test_check_json_prints_one_object():
     result = wallsim("map", "check", "maps/dd.yaml", "--json")
     assert result.returncode == 0, result.stderr
@@ -402,12 +405,14 @@ def test_check_json_prints_one_object():
     )
 
 
+@pytest.mark.system
 def test_check_prints_a_summary():
     result = wallsim("map", "check", "maps/d_image.yaml")
     assert result.returncode == 0, result.stderr
     assert "'d'" in result.stdout and "segments:" in result.stdout and "bounds:" in result.stdout
 
 
+@pytest.mark.system
 def test_render_writes_a_map_server_map(tmp_path):
     out = tmp_path / "small.yaml"
     result = wallsim(
@@ -424,6 +429,7 @@ def test_render_writes_a_map_server_map(tmp_path):
     assert shapely.hausdorff_distance(vector.walls, image.walls, densify=0.05) < 2 * 0.1 + 0.2 / 2
 
 
+@pytest.mark.system
 def test_render_rejects_a_bad_resolution(tmp_path):
     result = wallsim("map", "render", "maps/d.yaml", str(tmp_path / "x.yaml"), "--resolution", "0")
     assert result.returncode == 2

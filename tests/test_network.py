@@ -19,8 +19,8 @@ from support import MAPS, Inbox, open_client, stop_process, wait_for_server
 import netns
 
 P = keys.DEFAULT_PREFIX
-pytestmark = pytest.mark.skipif(netns.available() is not None,
-                                reason=str(netns.available()))
+pytestmark = [pytest.mark.system, pytest.mark.skipif(netns.available() is not None,
+                                reason=str(netns.available()))]
 
 
 @pytest.fixture

@@ -18,6 +18,8 @@ from common import keys, messages
 from support import (MAPS, ROOT, free_endpoint, open_client, status, stop_process,
                      wait_for_server, wallsim)
 
+pytestmark = pytest.mark.system
+
 DOC = ROOT / "docs" / "protocol.md"
 EXAMPLE_HEADING = "## Example: a client in 40 lines of Python"
 EXAMPLE_ENDPOINT = "tcp/127.0.0.1:7447"

@@ -17,9 +17,11 @@ from common import keys
 from common.maps import load_map
 from common.messages import Collision, Odometry, RobotState
 from robot.controller import load_params
-from server.raycast import point_segment_distance
+from server.geometry import point_segment_distance
 from support import (MAPS, Inbox, free_endpoint, open_client, running_server, status,
                      stop_process, wait_for_server, wallsim)
+
+pytestmark = pytest.mark.system
 
 P = keys.DEFAULT_PREFIX
 FOLLOW_FOR = 120.0  # simulated seconds of following that each robot must show

@@ -33,7 +33,7 @@ import zenoh
 from common import keys
 from common.messages import (DeleteRequest, MoveRequest, Odometry, Pose, RobotState,
                              SpawnRequest, Twist, encode)
-from common.zconfig import make_config
+from common.session import make_config, open_session
 from support import (MAPS, ROOT, Inbox, free_endpoint, query, status, stop_process,
                      wait_for_server, wallsim)
 
@@ -44,9 +44,9 @@ COMPOSE = ROOT / "docker" / "compose.yaml"
 SECURE_COMPOSE = ROOT / "docker" / "secure" / "compose.secure.yaml"
 P = keys.DEFAULT_PREFIX
 
-pytestmark = pytest.mark.skipif(
+pytestmark = [pytest.mark.system, pytest.mark.skipif(
     shutil.which("openssl") is None or shutil.which("bash") is None,
-    reason="docker/secure/make-certs.sh needs bash and openssl (apt-get install openssl)")
+    reason="docker/secure/make-certs.sh needs bash and openssl (apt-get install openssl)")]
 
 
 def make_certs(out: Path, *names: str) -> Path:
@@ -77,14 +77,7 @@ class Secure:
         return config
 
     def open(self, name: str, timeout: float = 15.0, **overrides) -> zenoh.Session:
-        deadline = time.monotonic() + timeout
-        while True:
-            try:
-                return zenoh.open(self.config(name, **overrides))
-            except zenoh.ZError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.05)  # polling a port that is not open yet: nothing to await
+        return open_session(self.config(name, **overrides), retry_for=timeout)
 
     def args(self, name: str) -> list[str]:
         """The flags a wallsim command takes to run as ``name``."""
@@ -181,7 +174,7 @@ def test_a_wrong_password_is_refused(router, tmp_path):
     text = (router.certs / "robot1.json5").read_text()
     wrong = tmp_path / "robot1-wrong.json5"
     wrong.write_text(text.replace(router.password("robot1"), "0" * 48))
-    done = subprocess.run([sys.executable, "-m", "common.cli", "robot", "--id", "robot1",
+    done = subprocess.run([sys.executable, "-m", "lab.cli", "robot", "--id", "robot1",
                            "--spawn-timeout", "1", "-c", str(wrong), "-e", router.endpoint],
                           cwd=ROOT, capture_output=True, text=True, timeout=30)
     assert done.returncode != 0

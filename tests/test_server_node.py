@@ -14,6 +14,8 @@ from common.messages import (Collision, DeleteRequest, Error, MapInfo, MoveReque
                              SpawnRequest, Twist, decode, encode)
 from support import Inbox, query, running_server, status
 
+pytestmark = pytest.mark.system
+
 P = keys.DEFAULT_PREFIX
 
 # d.yaml: arena [0, 12] x [0, 14]; the left band between the arena wall (x = 0) and the D.

@@ -21,6 +21,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from urllib.parse import urlsplit
 
+import numpy as np
 import pytest
 from support import (
     MAPS,
@@ -44,6 +45,7 @@ from common.messages import (
     Pose,
     Range,
     RobotDescription,
+    RobotState,
     SensorDescription,
     ServerStatus,
     Spawned,
@@ -52,7 +54,7 @@ from common.messages import (
     decode,
     encode,
 )
-from common.viewer.scene import Scene
+from viewer.scene import Scene
 
 P = keys.DEFAULT_PREFIX
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -73,7 +75,7 @@ class Viewer:
         self.log = log
         self._stderr = open(log, "wb")
         self.child = subprocess.Popen(
-            [sys.executable, "-m", "common.cli", "view", "-e", endpoint,
+            [sys.executable, "-m", "lab.cli", "view", "-e", endpoint,
              "--http", "127.0.0.1:0", *extra],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=self._stderr,
             stdin=subprocess.DEVNULL, env={**os.environ, "PYTHONUNBUFFERED": "1"})
@@ -215,6 +217,7 @@ def sim(tmp_path_factory):
         assert code == 0 and took < 5.0, (code, took)
 
 
+@pytest.mark.system
 # ---------------------------------------------------------------------- tests
 def test_serves_healthz_the_page_and_nothing_else(sim):
     _, _, viewer = sim
@@ -234,6 +237,7 @@ def test_serves_healthz_the_page_and_nothing_else(sim):
         assert code == 404, path
 
 
+@pytest.mark.system
 def test_api_map_is_the_servers_map(sim):
     _, session, viewer = sim
     kind, data = ask(session, keys.map_key(P), None)
@@ -245,6 +249,7 @@ def test_api_map_is_the_servers_map(sim):
     assert world["segments"] == [list(s) for s in served.segments]
 
 
+@pytest.mark.system
 def test_scene_shows_spawned_robots_where_their_odometry_says(sim):
     _, session, viewer = sim
     still = spawned(session, id="still", pose=Pose(2.0, 3.0, 0.0))
@@ -288,6 +293,7 @@ def test_scene_shows_spawned_robots_where_their_odometry_says(sim):
                       "a deleted robot stayed in the scene")
 
 
+@pytest.mark.system
 def test_post_spawn_and_delete_go_to_the_server(sim):
     _, session, viewer = sim
     code, answer = viewer.post("/api/spawn", {"x": 2.0, "y": 6.0, "theta": 1.0, "id": "web1"})
@@ -308,6 +314,7 @@ def test_post_spawn_and_delete_go_to_the_server(sim):
                       "web1 stayed in the scene")
 
 
+@pytest.mark.system
 def test_refusals_give_400_with_the_servers_reason(sim):
     _, session, viewer = sim
     # what the server itself says to the same request
@@ -332,6 +339,7 @@ def test_refusals_give_400_with_the_servers_reason(sim):
     assert code == 400 and answer["ok"] is False
 
 
+@pytest.mark.system
 def test_bad_payloads_are_counted_not_fatal(sim):
     _, session, viewer = sim
     spawned(session, id="target", pose=Pose(2.0, 6.0, 0.0))
@@ -362,6 +370,7 @@ def test_bad_payloads_are_counted_not_fatal(sim):
         ask(session, keys.delete_key(P), DeleteRequest("target"))
 
 
+@pytest.mark.system
 def test_frame_rate_stays_bounded_with_200_robots(sim):
     _, session, viewer = sim
     pending = [session.get(keys.spawn_key(P), payload=encode(SpawnRequest(seed=i)),
@@ -395,6 +404,7 @@ def test_frame_rate_stays_bounded_with_200_robots(sim):
                       "the deleted robots stayed in the scene", timeout=10.0)
 
 
+@pytest.mark.system
 def test_event_stream_starts_with_retry_then_the_map(sim):
     _, _, viewer = sim
     with viewer.events() as next_event:
@@ -409,6 +419,7 @@ def test_event_stream_starts_with_retry_then_the_map(sim):
                 "robots"} <= set(frame)
 
 
+@pytest.mark.system
 def test_snapshot_writes_a_png(sim, tmp_path):
     endpoint, session, _ = sim
     spawned(session, id="posing", pose=Pose(2.0, 6.0, 1.0))
@@ -423,6 +434,7 @@ def test_snapshot_writes_a_png(sim, tmp_path):
         ask(session, keys.delete_key(P), DeleteRequest("posing"))
 
 
+@pytest.mark.system
 def test_snapshot_without_a_simulator_exits_2_with_one_line(tmp_path):
     run = run_view("-e", free_endpoint(), "--snapshot", str(tmp_path / "x.png"),
                    "--snapshot-timeout", "1")
@@ -432,6 +444,7 @@ def test_snapshot_without_a_simulator_exits_2_with_one_line(tmp_path):
     assert not (tmp_path / "x.png").exists()
 
 
+@pytest.mark.system
 def test_http_port_in_use_exits_2_with_one_line():
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
@@ -444,6 +457,7 @@ def test_http_port_in_use_exits_2_with_one_line():
     assert run.stdout == ""
 
 
+@pytest.mark.system
 def test_viewer_waits_for_the_server_and_survives_its_restart(tmp_path):
     endpoint = free_endpoint()
     viewer = Viewer(endpoint, tmp_path / "viewer.log")  # no simulator yet
@@ -521,18 +535,59 @@ def test_frames_are_json_safe_with_flags_for_infinite_readings():
     assert frame["robot_count"] == 2 and frame["server"] is True
 
 
-def test_a_frame_of_1000_robots_is_cheap():
+def test_a_frame_of_1000_robots_carries_every_robot_after_every_change():
+    """(Its cost is measured by the viewer benchmark, not asserted here.)"""
     scene = _scene_with(1000)
     _feed(scene, 1000, 1.0)
     scene.frame_json()
-    timings = []
-    for step in range(10):
+    for step in range(3):
         _feed(scene, 1000, 2.0 + step)  # every robot changed: the worst case
-        start = time.perf_counter()
-        text = scene.frame_json()
-        timings.append(time.perf_counter() - start)
-    frame = _strict_json(text)
-    assert frame["robot_count"] == 1000
-    median = sorted(timings)[len(timings) // 2]
-    print(f"frame of 1000 robots (all changed): {1e3 * median:.2f} ms, {len(text)} bytes")
-    assert median < 0.05
+        frame = _strict_json(scene.frame_json())
+        assert frame["robot_count"] == 1000 and len(frame["robots"]) == 1000
+        assert all(r["stamp"] == 2.0 + step for r in frame["robots"])
+
+
+def test_frames_carry_the_controllers_mode_and_nothing_guessed():
+    scene = _scene_with(3)
+    _feed(scene, 3, 1.0)
+    scene.on_state("robot0", encode(RobotState(1.0, "found_wall", "left", "band", "following")))
+    scene.on_state("robot1", encode(RobotState(1.0, "lost", None, None, "searching")))
+    scene.on_state("robot2", encode(RobotState(1.0, "band", "left", "band", "dancing")))
+    robots = {r["id"]: r for r in _strict_json(scene.frame_json())["robots"]}
+    assert robots["robot0"]["mode"] == "following"   # whatever the behaviour's name
+    assert robots["robot1"]["mode"] == "searching"
+    assert robots["robot2"]["mode"] is None           # not a mode: not shown as one
+
+
+def test_the_snapshot_colours_bodies_by_mode_as_the_page_does(tmp_path):
+    from PIL import Image
+
+    from viewer.snapshot import COLOURS, render
+
+    world_map = {"name": "box", "bounds": [0.0, 0.0, 4.0, 4.0],
+                 "segments": [[0, 0, 4, 0], [4, 0, 4, 4], [4, 4, 0, 4], [0, 4, 0, 0]]}
+    robots = [{"id": rid, "x": x, "y": 2.0, "theta": 0.0, "radius": 0.4, "behaviour": behaviour,
+               "mode": mode, "tracked_sonar": None, "sonars": []}
+              for rid, x, behaviour, mode in (("a", 1.0, "out_of_range", "following"),
+                                              ("b", 3.0, "lost", "searching"))]
+    frame = {"robots": robots, "robot_count": 2, "collisions": 0, "sim_time": 0.0,
+             "server": True}
+    out = tmp_path / "s.png"
+    render(world_map, frame, out)
+    image = Image.open(out).convert("RGB")
+    # find the axes' data area from the black arena walls, then sample behind each centre
+    pixels = np.asarray(image)
+    dark = np.argwhere(pixels.sum(axis=2) < 150)
+    (top, left), (bottom, right) = dark.min(axis=0), dark.max(axis=0)
+
+    def pixel(x, y):
+        col = left + (right - left) * x / 4.0
+        row = bottom - (bottom - top) * y / 4.0
+        return pixels[int(round(row)), int(round(col))].astype(float)
+
+    def expected(name):
+        rgb = np.array([int(COLOURS[name][i:i + 2], 16) for i in (1, 3, 5)], float)
+        return 0.9 * rgb + 0.1 * 255  # drawn at alpha 0.9 over white
+
+    assert np.abs(pixel(1.0 - 0.2, 2.0) - expected("following")).max() < 12
+    assert np.abs(pixel(3.0 - 0.2, 2.0) - expected("searching")).max() < 12

@@ -2,7 +2,7 @@
 
 One world for the module: a ``wallsim server`` on the double-D map at a realtime factor of 3,
 two ``wallsim robot`` processes (r0, r1) and the real ``wallsim view`` process serving the page.
-The page's test hooks (``window.wallsim``, common/viewer/INTERFACE.md "Page") are compared with
+The page's test hooks (``window.wallsim``, viewer/INTERFACE.md "Page") are compared with
 what this test receives over Zenoh itself. Waiting is done with page.wait_for_function and
 Zenoh queues, never with fixed sleeps.
 
@@ -33,9 +33,9 @@ sync_api = pytest.importorskip(
            "the browser is Debian's /usr/bin/chromium, never a downloaded one)")
 
 CHROMIUM = Path("/usr/bin/chromium")
-pytestmark = pytest.mark.skipif(
+pytestmark = [pytest.mark.system, pytest.mark.skipif(
     not CHROMIUM.exists(),
-    reason="Debian's Chromium is not installed (apt-get install chromium): /usr/bin/chromium")
+    reason="Debian's Chromium is not installed (apt-get install chromium): /usr/bin/chromium")]
 
 P = keys.DEFAULT_PREFIX
 ROBOTS = ("r0", "r1")

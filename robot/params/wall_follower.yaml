@@ -9,8 +9,8 @@ corner_angular: 0.3       # rad/s: the swing round a corner when out of range (f
 search_start_linear: 0.1  # m/s: the first search velocity
 search_acceleration: 0.1  # m/s^2: how fast the search speeds up to fast_linear
 lost_after: 12.0          # s too far / out of range on end before the wall is given up
-min_limit: 0.125          # R/8
-min_range: 0.25           # R/4
-max_range: 0.5            # R/2
-max_limit: 0.875          # 7R/8
+min_limit_fraction: 0.125 # R/8
+min_range_fraction: 0.25  # R/4
+max_range_fraction: 0.5   # R/2
+max_limit_fraction: 0.875 # 7R/8
 guard: false              # beyond the paper: let the untracked sonar stop a bump (true/false)

@@ -8,8 +8,8 @@ corner_angular: 0.3
 search_start_linear: 0.1
 search_acceleration: 0.1
 lost_after: 12.0
-min_limit: 0.125
-min_range: 0.25
-max_range: 0.5
-max_limit: 0.875
+min_limit_fraction: 0.125
+min_range_fraction: 0.25
+max_range_fraction: 0.5
+max_limit_fraction: 0.875
 guard: true

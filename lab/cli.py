@@ -1,7 +1,8 @@
 """The ``wallsim`` command: one entry point, a subcommand per tool.
 
-Each subcommand lives in its own module with ``add_arguments(parser)`` and ``run(args)``;
-``server`` and ``robot`` modules never import each other, only this dispatcher sees both.
+Each subcommand lives in its own module with ``add_arguments(parser)`` and ``run(args)``.
+``lab`` is the only package that may import more than one of ``server``, ``robot`` and
+``viewer``; nothing imports ``lab``.
 """
 
 from __future__ import annotations
@@ -11,16 +12,17 @@ import importlib
 import sys
 
 from common.errors import WallsimError
+from common.session import Stopped
 
 # name -> (module, help); each module has add_arguments(parser) and run(args) -> int
 COMMANDS = {
     "server": ("server.node", "run the simulator server (owns the world)"),
     "robot": ("robot.node", "run one robot client (the paper's wall follower)"),
-    "demo": ("common.demo", "start a server and N robots, watch them, summarise"),
-    "eval": ("common.eval_cli", "measure the wall follower over many random starts"),
-    "map": ("common.map_tools", "inspect and convert maps"),
-    "router": ("common.router", "run a plain Zenoh router (for sites without zenohd)"),
-    "view": ("common.viewer.node", "watch a simulation in the browser (or --snapshot a PNG)"),
+    "view": ("viewer.node", "watch a simulation in the browser (or --snapshot a PNG)"),
+    "demo": ("lab.demo", "start a server and N robots, watch them, summarise"),
+    "eval": ("lab.eval", "measure the wall follower over many random starts"),
+    "map": ("lab.map_tools", "inspect and convert maps"),
+    "router": ("lab.router", "run a plain Zenoh router (for sites without zenohd)"),
 }
 
 
@@ -51,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     except WallsimError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except Stopped:  # SIGINT or SIGTERM while starting up: a clean stop
+        return 0
     except KeyboardInterrupt:
         return 130
 

@@ -1,8 +1,8 @@
 """Episodes of the wall follower, run in one process or over Zenoh, and their records.
 
 ``inproc`` steps the engine and the controller in this process, exactly as a lockstep
-server and a robot client do across processes: one engine step to the next sensor tick,
-the readings handed to the controller, its command applied before time moves on. So for
+server and a robot client do across processes: ``World.step_to_next_reading()``, the
+readings handed to the robot's ``Pilot``, its command applied before time moves on. So for
 the same seed both transports give the same trajectory, sample for sample.
 """
 
@@ -30,7 +30,11 @@ from common.messages import (
     decode,
     encode,
 )
+from common.messages import FOLLOWING, SEARCHING
 from common.processes import start_wallsim, stop
+from common.session import make_config, open_session, wait_for_status
+from robot.pilot import Pilot
+from server.engine import World
 
 EPISODE_ROBOT = "robot0"
 
@@ -60,18 +64,15 @@ class EpisodeRecord:
 # ---------------------------------------------------------------------- in one process
 def run_inproc(spec: EpisodeSpec, world_map, description: RobotDescription, params,
                faults=()) -> EpisodeRecord:
-    """One episode with the engine and the controller in this process (no Zenoh)."""
-    from robot.controller import WallFollower, fresh_readings, sonars_of
-    from server.engine import World
-
-    world = World(world_map, seed=spec.seed, faults=list(faults))
+    """One episode with the engine and the controller in this process (no Zenoh): the
+    engine-controller loop of server/engine.py and robot/pilot.py, with no transport."""
+    world = World(world_map, faults=list(faults))
+    world.reset(spec.seed)
     placement = world.spawn(EPISODE_ROBOT, description, region=spec.region, seed=spec.seed)
-    controller = WallFollower(sonars_of(description), params)
-    periods = {s.name: 1.0 / s.rate for s in description.sensors}
+    pilot = Pilot(description, params)
     record = EpisodeRecord(spec, (placement.pose.x, placement.pose.y, placement.pose.theta))
-    latest: dict[str, tuple[float, float]] = {}
     while world.sim_time < spec.duration - 1e-9:
-        result = world.step(world.tick_dt * world.ticks_to_next_sensor())
+        result = world.step_to_next_reading()
         record.collisions += sum(e.stamp <= spec.duration + 1e-9 for e in result.collisions)
         if result.sim_time > spec.duration + 1e-9:
             break
@@ -80,13 +81,11 @@ def run_inproc(spec: EpisodeSpec, world_map, description: RobotDescription, para
         record.xy.append((float(x), float(y)))
         if not result.readings:
             continue  # every sonar silent: the robot client has nothing to answer
-        for reading in result.readings:
-            latest[reading.sensor.name] = (reading.stamp, reading.range)
-        command = controller.step(result.sim_time, fresh_readings(latest, result.sim_time,
-                                                                  periods))
+        command = pilot.step(result.sim_time, ((r.sensor.name, r.stamp, r.range)
+                                               for r in result.readings))
         world.command(EPISODE_ROBOT, command.linear, command.angular)
-    record.found_wall_at = controller.state.wall_found_at
-    record.tracking_losses = controller.state.tracking_losses
+    record.found_wall_at = pilot.state.wall_found_at
+    record.tracking_losses = pilot.state.tracking_losses
     record.tracked = _tracked_at(record)
     return record
 
@@ -97,10 +96,6 @@ class LockstepServer:
 
     def __init__(self, map_path: Path, endpoint: str, log_path: Path, faults: list[str],
                  description: Path | None, prefix: str = keys.DEFAULT_PREFIX):
-        import zenoh
-
-        from common.zconfig import make_config
-
         self.endpoint, self.prefix = endpoint, prefix
         argv = ["server", "--map", str(map_path), "-l", endpoint, "--lockstep",
                 "--realtime-factor", "0", "--prefix", prefix]
@@ -110,16 +105,15 @@ class LockstepServer:
             argv += ["--description", str(description)]
         self.log = open(log_path, "ab")
         self.process = start_wallsim(argv, self.log)
-        deadline = time.monotonic() + 30
         self.session = None
-        while self.session is None:
-            try:
-                self.session = zenoh.open(make_config("client", connect=[endpoint]))
-            except zenoh.ZError:
-                if time.monotonic() > deadline or self.process.poll() is not None:
-                    raise WallsimError(log_path, "the lockstep server did not start") from None
-                time.sleep(0.1)
-        self.query(keys.status_key(prefix), None, ServerStatus, wait=30)
+        try:
+            self.session = open_session(make_config("client", connect=[endpoint]),
+                                        retry_for=30.0)
+            wait_for_status(self.session, prefix, timeout=30.0,
+                            alive=lambda: self.process.poll() is None)
+        except WallsimError:
+            self.close()
+            raise WallsimError(log_path, "the lockstep server did not start") from None
 
     def query(self, key: str, payload, kind, wait: float = 5.0):
         deadline = time.monotonic() + wait
@@ -134,6 +128,7 @@ class LockstepServer:
     def close(self) -> None:
         if self.session is not None:
             self.session.close()
+            self.session = None
         stop(self.process)
         self.log.close()
 
@@ -151,15 +146,18 @@ def run_zenoh(spec: EpisodeSpec, server: LockstepServer, log_path: Path,
     def on_odom(sample) -> None:
         samples.put(decode(sample.payload.to_bytes(), Odometry))
 
+    modes = []  # the controller's mode at each state message (every change is one)
+
     def on_state(sample) -> None:
         message = decode(sample.payload.to_bytes(), RobotState)
         if message.stamp > within:
             return
         with lock:
-            if message.tracked_sonar is not None and record.found_wall_at is None:
+            if message.mode == FOLLOWING and record.found_wall_at is None:
                 record.found_wall_at = message.stamp
-            if message.behaviour == "lost":
-                record.tracking_losses += 1
+            if message.mode == SEARCHING and modes and modes[-1] == FOLLOWING:
+                record.tracking_losses += 1  # the wall given up
+            modes.append(message.mode)
 
     def on_collision(sample) -> None:
         event = decode(sample.payload.to_bytes(), Collision)

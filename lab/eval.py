@@ -19,9 +19,12 @@ import tempfile
 import threading
 from pathlib import Path
 
-from common.demo import free_port, resolve_map
+from common.args import add_region_arguments, region_from_args, resolve_map
+from common.description import load_description
 from common.errors import WallsimError
-from common.evaluation import (
+from common.maps import load_map
+from common.processes import free_endpoint
+from lab.episodes import (
     EpisodeRecord,
     EpisodeSpec,
     LockstepServer,
@@ -30,8 +33,9 @@ from common.evaluation import (
     run_zenoh,
     start_pose,
 )
-from common.maps import load_map
-from common.metrics import Limits, Trajectory, episode_metrics, summarize
+from lab.metrics import Limits, Trajectory, episode_metrics, summarize
+from robot.controller import load_params
+from server.faults import parse_fault
 
 EPISODE_KEYS = ("seed", "start", "success", "collisions", "found_wall_at", "wall",
                 "time_in_band", "time_in_limits", "mean_abs_error", "tracking_losses", "laps",
@@ -47,8 +51,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--duration", type=float, default=300.0, metavar="SIM_S")
     parser.add_argument("--seed", type=int, default=0, metavar="K")
-    parser.add_argument("--x-range", nargs=2, type=float, default=None, metavar=("MIN", "MAX"))
-    parser.add_argument("--y-range", nargs=2, type=float, default=None, metavar=("MIN", "MAX"))
+    add_region_arguments(parser)
     parser.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
     parser.add_argument("--jobs", type=int, default=1, metavar="J",
                         help="episodes run side by side (processes; servers for zenoh)")
@@ -63,8 +66,6 @@ def add_arguments(parser) -> None:
 
 
 def _fault_texts(faults: list[str]) -> list[str]:
-    from server.faults import parse_fault
-
     texts = [f if f.count(":") >= 2 else f"*:{f}" for f in faults]
     for text in texts:
         parse_fault(text)  # a bad fault fails now, with its one-line error
@@ -80,8 +81,6 @@ def _validate(args):
         raise WallsimError("--jobs", f"expected at least 1, got {args.jobs}")
     if args.seed < 0:
         raise WallsimError("--seed", f"expected a non-negative integer, got {args.seed}")
-    from robot.node import region_from_args
-
     region = region_from_args(args)
     map_path = resolve_map(args.map)
     world_map = load_map(map_path)
@@ -95,9 +94,6 @@ def _validate(args):
 
 
 def run(args) -> int:
-    from common.description import load_description
-    from robot.controller import load_params
-
     map_path, world_map, region = _validate(args)
     description = load_description(args.description)
     params = load_params(args.params)
@@ -109,9 +105,7 @@ def run(args) -> int:
     else:
         records = _run_zenoh_all(specs, map_path, args, faults, progress)
     progress.done()
-    limits = Limits.for_range(min(s.max_range for s in description.sensors),
-                              (params.min_limit, params.min_range, params.max_range,
-                               params.max_limit))
+    limits = Limits.for_params(params, min(s.max_range for s in description.sensors))
     episodes = [_episode(record, world_map, limits) for record in records]
     summary = summarize([metrics for _, metrics in episodes])
     print(format_table(episodes, summary))
@@ -122,7 +116,7 @@ def run(args) -> int:
     if args.csv:
         write_csv(Path(args.csv), [row for row, _ in episodes])
     if args.plot:
-        from common.plots import plot_trajectories
+        from lab.plots import plot_trajectories
 
         plot_trajectories(Path(args.plot), world_map, records, episodes)
     return 0
@@ -148,10 +142,6 @@ _worker_state: dict = {}
 
 
 def _init_worker(map_path: str, description_path, params_path, faults: list[str]) -> None:
-    from common.description import load_description
-    from robot.controller import load_params
-    from server.faults import parse_fault
-
     _worker_state.update(world_map=load_map(map_path),
                          description=load_description(description_path),
                          params=load_params(params_path),
@@ -194,7 +184,7 @@ def _run_zenoh_all(specs, map_path, args, faults, progress) -> list[EpisodeRecor
     def job(number: int) -> None:
         server = None
         try:
-            server = LockstepServer(map_path, f"tcp/127.0.0.1:{free_port()}",
+            server = LockstepServer(map_path, free_endpoint(),
                                     log_dir / f"server{number}.log", faults, description)
             while True:
                 with lock:

@@ -15,18 +15,18 @@ from pathlib import Path
 import zenoh
 
 from common.errors import WallsimError
-from common.viewer.scene import Scene
+from common.messages import MODES
+from viewer.link import ZenohLink
+from viewer.scene import Scene
 
 READINGS_GRACE = 0.5   # s more, at most, for the sonars' first readings
-SEARCHING = {None, "search", "lost", "out_of_range"}
-COLOURS = {"searching": "#4a78c2", "following": "#2e9d5b", "tracked": "#e08a1e",
-           "cone": "#7f7f7f", "wall": "#202020"}
+# the page's colours (viewer/static/render.js), by the controller's own mode
+COLOURS = {"searching": "#3d7fe0", "following": "#1f9d55", "unknown": "#8c96a3",
+           "tracked": "#e08a1e", "cone": "#7f7f7f", "wall": "#202020"}
 
 
 def take_snapshot(config: zenoh.Config, prefix: str, out: str | Path, timeout: float,
                   endpoints: str) -> int:
-    from common.viewer.node import ZenohLink
-
     out = Path(out)
     if not out.parent.is_dir():
         raise WallsimError(out, "no such directory")
@@ -80,8 +80,7 @@ def render(world_map: dict, frame: dict, out: Path) -> None:
     cones, cone_colours, bodies, body_colours, headings = [], [], [], [], []
     for robot in frame["robots"]:
         x, y, theta, radius = robot["x"], robot["y"], robot["theta"], robot["radius"]
-        searching = robot["behaviour"] in SEARCHING
-        colour = COLOURS["searching" if searching else "following"]
+        colour = COLOURS[robot["mode"] if robot["mode"] in MODES else "unknown"]
         for sonar in robot["sonars"]:
             mx, my, mt = sonar["mount"]
             cx = x + mx * math.cos(theta) - my * math.sin(theta)

@@ -3,7 +3,7 @@
 // common/viewer/INTERFACE.md.
 
 import { View } from './view.js';
-import { Trails, behaviourClass, niceStep, render, wallPath } from './render.js';
+import { Trails, modeClass, niceStep, render, wallPath } from './render.js';
 
 const RECONNECT_MS = 1000;  // recreate a closed EventSource after this
 const STALE_MS = 5000;      // no event for this long (heartbeats come every 1 s): reconnect
@@ -272,7 +272,7 @@ function updateInfo() {
   const robot = state.scene && state.scene.robots.find((r) => r.id === id);
   const title = document.createElement('h2');
   const swatch = document.createElement('i');
-  swatch.className = `swatch ${behaviourClass(robot ? robot.behaviour : null)}`;
+  swatch.className = `swatch ${modeClass(robot ? robot.mode : null)}`;
   title.append(swatch, document.createTextNode(id));
   if (!robot) {
     const gone = document.createElement('p');
@@ -290,6 +290,7 @@ function updateInfo() {
     const mark = son.name === robot.tracked_sonar ? ' (tracked)' : '';
     row(table, `sonar ${son.name}`, `${reading(son)}${mark}`);
   }
+  row(table, 'mode', robot.mode ?? '–');
   row(table, 'behaviour', robot.behaviour ?? '–');
   row(table, 'tracked sonar', robot.tracked_sonar ?? '–');
   row(table, 'zone', robot.zone ?? '–');

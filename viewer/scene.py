@@ -7,7 +7,7 @@ in ``bad_payloads`` and dropped; nothing here ever raises on bad input.
 
 The robot list comes from ``P/server/status`` (see ``apply_status``): robots it does not list
 are dropped, even if their odometry still arrives. ``frame()`` turns the state into the FRAME
-dict of common/viewer/INTERFACE.md, JSON-safe (no NaN or infinity: ``null`` plus flags).
+dict of viewer/INTERFACE.md, JSON-safe (no NaN or infinity: ``null`` plus flags).
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from common import keys
 from common.messages import (
     Clock,
     Collision,
+    MODES,
     MapInfo,
     Odometry,
     Range,
@@ -43,7 +44,7 @@ class RobotView:
     """One robot, as the viewer knows it."""
 
     __slots__ = ("id", "x", "y", "theta", "linear", "angular", "stamp", "radius", "sonars",
-                 "readings", "behaviour", "tracked_sonar", "zone", "collisions", "listed",
+                 "readings", "behaviour", "mode", "tracked_sonar", "zone", "collisions", "listed",
                  "added_at", "description_tries", "described", "dirty", "fragment")
 
     def __init__(self, robot_id: str):
@@ -54,6 +55,7 @@ class RobotView:
         self.sonars: list[tuple[str, str]] = []  # (name, the static JSON head of its entry)
         self.readings: dict[str, float] = {}     # sensor name -> latest range (may be +-inf)
         self.behaviour: str | None = None
+        self.mode: str | None = None              # the controller's: searching / following
         self.tracked_sonar: str | None = None
         self.zone: str | None = None
         self.collisions = 0
@@ -110,11 +112,11 @@ def _robot_json(r: RobotView) -> str:
             sonars.append(head + (_TOO_CLOSE if value < 0 else _NO_RETURN))
     # ids are valid robot ids ([A-Za-z0-9_.-]): nothing to escape
     return ('{"id":"%s","x":%.4f,"y":%.4f,"theta":%.4f,"linear":%.4f,"angular":%.4f,'
-            '"radius":%s,"stamp":%.4f,"behaviour":%s,"tracked_sonar":%s,"zone":%s,'
-            '"collisions":%d,"sonars":[%s]}'
+            '"radius":%s,"stamp":%.4f,"behaviour":%s,"mode":%s,"tracked_sonar":%s,'
+            '"zone":%s,"collisions":%d,"sonars":[%s]}'
             % (r.id, r.x, r.y, r.theta, r.linear, r.angular, _static(r.radius), r.stamp,
-               _text(r.behaviour), _text(r.tracked_sonar), _text(r.zone), r.collisions,
-               ",".join(sonars)))
+               _text(r.behaviour), _text(r.mode), _text(r.tracked_sonar), _text(r.zone),
+               r.collisions, ",".join(sonars)))
 
 
 class Scene:
@@ -436,6 +438,7 @@ def _apply_odom(robot: RobotView, odom: Odometry) -> None:
 def _apply_state(robot: RobotView, state: RobotState) -> None:
     robot.behaviour, robot.tracked_sonar, robot.zone = (state.behaviour, state.tracked_sonar,
                                                         state.zone)
+    robot.mode = state.mode if state.mode in MODES else None
 
 
 def _apply_collision(robot: RobotView, event: Collision) -> None:

@@ -9,43 +9,44 @@ from __future__ import annotations
 
 import json
 import math
-import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import msgspec
 import zenoh
 
 from common import keys
+from common.args import resolve_map
+from common.description import load_description
 from common.errors import WallsimError
-from common.maps import load_map
-from common.messages import Clock, Collision, Odometry, Range, RobotState, ServerStatus, decode
-from common.processes import PROJECT_ROOT, start_wallsim, stop_all
-from common.zconfig import add_zenoh_arguments, make_config
+from common.maps import WorldMap, load_map
+from common.messages import (
+    FOLLOWING,
+    SEARCHING,
+    Clock,
+    Collision,
+    Odometry,
+    Range,
+    RobotState,
+    decode,
+)
+from common.processes import free_port, start_wallsim, stop_all
+from common.session import (
+    add_zenoh_arguments,
+    make_config,
+    open_session,
+    stop_on_signals,
+    wait_for_status,
+)
+from lab.metrics import Limits, Trajectory, episode_metrics
+from robot.controller import load_params
 
 DEFAULT_MAP = "maps/dd.yaml"
-LIMIT_FRACTIONS = (1 / 8, 7 / 8)  # [minLimit, maxLimit] as fractions of the sonar range
-
-
-def resolve_map(path: str) -> Path:
-    """A map path as given, or relative to the project (so the default works anywhere)."""
-    given = Path(path)
-    if given.exists() or given.is_absolute():
-        return given
-    shipped = PROJECT_ROOT / given
-    return shipped if shipped.exists() else given
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass
@@ -55,23 +56,29 @@ class RobotWatch:
     id: str
     behaviour: str = "-"
     tracked: str | None = None
+    mode: str | None = None
     reading: float | None = None
     collisions: int = 0
-    distance: float = 0.0
     found_wall_at: float | None = None
-    in_limits: int = 0
-    readings_after_found: int = 0
-    last_xy: tuple[float, float] | None = None
+    tracking_losses: int = 0
+    t: list[float] = field(default_factory=list)   # the true trajectory, from odometry
+    xy: list[tuple[float, float]] = field(default_factory=list)
 
     @property
-    def time_in_band(self) -> float | None:
-        if not self.readings_after_found:
-            return None
-        return self.in_limits / self.readings_after_found
+    def distance(self) -> float:
+        return sum(math.dist(a, b) for a, b in zip(self.xy, self.xy[1:]))
 
-    def summary(self) -> dict:
-        return {"id": self.id, "collisions": self.collisions, "found_wall_at": self.found_wall_at,
-                "time_in_band": self.time_in_band, "distance_travelled": round(self.distance, 3)}
+    def summary(self, world_map: WorldMap, limits: Limits) -> dict:
+        """The same measures as ``wallsim eval``, from the true trajectory (lab/metrics.py)."""
+        metrics = episode_metrics(Trajectory(self.t, self.xy), world_map, limits,
+                                  collisions=self.collisions,
+                                  tracking_losses=self.tracking_losses,
+                                  found_wall_at=self.found_wall_at)
+        return {"id": self.id, "collisions": metrics.collisions,
+                "found_wall_at": metrics.found_wall_at, "wall": metrics.wall,
+                "time_in_limits": metrics.time_in_limits, "time_in_band": metrics.time_in_band,
+                "tracking_losses": metrics.tracking_losses,
+                "distance_travelled": round(metrics.distance_travelled, 3)}
 
 
 class Watcher:
@@ -110,9 +117,9 @@ class Watcher:
         if robot is None or odom is None:
             return
         with self.lock:
-            if robot.last_xy is not None:
-                robot.distance += math.dist(robot.last_xy, (odom.x, odom.y))
-            robot.last_xy = (odom.x, odom.y)
+            if not robot.t or odom.stamp >= robot.t[-1]:
+                robot.t.append(odom.stamp)
+                robot.xy.append((odom.x, odom.y))
 
     def _on_state(self, sample) -> None:
         robot, state = self._robot(sample), self._decode(sample, RobotState)
@@ -120,7 +127,10 @@ class Watcher:
             return
         with self.lock:
             robot.behaviour, robot.tracked = state.behaviour, state.tracked_sonar
-            if state.tracked_sonar is not None and robot.found_wall_at is None:
+            if state.mode == SEARCHING and robot.mode == FOLLOWING:
+                robot.tracking_losses += 1
+            robot.mode = state.mode
+            if state.mode == FOLLOWING and robot.found_wall_at is None:
                 robot.found_wall_at = state.stamp
 
     def _on_collision(self, sample) -> None:
@@ -135,13 +145,8 @@ class Watcher:
             return
         sensor = str(sample.key_expr).rsplit("/", 1)[-1]
         with self.lock:
-            if sensor != robot.tracked:
-                return
-            robot.reading = reading.range
-            if robot.found_wall_at is not None and reading.stamp >= robot.found_wall_at:
-                low, high = (f * reading.max_range for f in LIMIT_FRACTIONS)
-                robot.readings_after_found += 1
-                robot.in_limits += low <= reading.range <= high
+            if sensor == robot.tracked:
+                robot.reading = reading.range
 
     def status_lines(self) -> list[str]:
         lines = [f"sim time {self.sim_time:7.1f} s"]
@@ -155,13 +160,17 @@ class Watcher:
 
 
 def _format_table(robots: list[dict]) -> str:
-    head = f"{'robot':<10} {'collisions':>10} {'found wall at':>14} {'time in band':>13} " \
-           f"{'travelled':>10}"
+    head = (f"{'robot':<10} {'collisions':>10} {'found wall at':>14} {'wall':>8} "
+            f"{'in limits':>10} {'in band':>8} {'travelled':>10}")
     rows = [head, "-" * len(head)]
+
+    def percent(value):
+        return "-" if value is None else f"{100 * value:.1f} %"
+
     for r in robots:
         found = "-" if r["found_wall_at"] is None else f"{r['found_wall_at']:.1f} s"
-        band = "-" if r["time_in_band"] is None else f"{100 * r['time_in_band']:.1f} %"
-        rows.append(f"{r['id']:<10} {r['collisions']:>10} {found:>14} {band:>13} "
+        rows.append(f"{r['id']:<10} {r['collisions']:>10} {found:>14} {r['wall'] or '-':>8} "
+                    f"{percent(r['time_in_limits']):>10} {percent(r['time_in_band']):>8} "
                     f"{r['distance_travelled']:>8.1f} m")
     return "\n".join(rows)
 
@@ -204,7 +213,7 @@ def add_arguments(parser) -> None:
     add_zenoh_arguments(parser, default_mode="router")
 
 
-def _validate(args) -> Path:
+def _validate(args) -> tuple[Path, WorldMap]:
     if args.robots < 1:
         raise WallsimError("--robots", f"expected at least 1, got {args.robots}")
     if args.duration is not None and not args.duration > 0:
@@ -212,20 +221,20 @@ def _validate(args) -> Path:
     if not (math.isfinite(args.realtime_factor) and args.realtime_factor > 0):
         raise WallsimError("--realtime-factor", "expected a positive number")
     path = resolve_map(args.map)
-    load_map(path)  # a bad map fails here with its one-line error, before any process starts
-    return path
+    world_map = load_map(path)  # a bad map fails here, in one line, before any process starts
+    return path, world_map
 
 
 def run(args) -> int:
-    map_path = _validate(args)
+    map_path, world_map = _validate(args)
+    description, params = load_description(), load_params()
+    limits = Limits.for_params(params, min(s.max_range for s in description.sensors))
     listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
     endpoint = listen[0].replace("/0.0.0.0:", "/127.0.0.1:").replace("/[::]:", "/[::1]:")
     log_dir = Path(args.log_dir or tempfile.mkdtemp(prefix="wallsim-demo-"))
     log_dir.mkdir(parents=True, exist_ok=True)
     robot_ids = [f"robot{i}" for i in range(args.robots)]
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    stop = stop_on_signals()
     children = Processes(log_dir)
     session = None
     try:
@@ -233,7 +242,7 @@ def run(args) -> int:
                                   "--realtime-factor", str(args.realtime_factor),
                                   "--seed", str(args.seed), "--prefix", args.prefix,
                                   *_zenoh_flags(args, listen)])
-        session = _connect(endpoint, args.prefix, stop)
+        session = _connect(endpoint, args.prefix, stop, children)
         watcher = Watcher(session, args.prefix, robot_ids)
         for i, robot_id in enumerate(robot_ids):
             children.start(robot_id, ["robot", "--id", robot_id, "-e", endpoint,
@@ -251,7 +260,8 @@ def run(args) -> int:
         children.stop()
         if session is not None:
             session.close()
-    robots = [watcher.robots[rid].summary() for rid in robot_ids]
+    with watcher.lock:
+        robots = [watcher.robots[rid].summary(world_map, limits) for rid in robot_ids]
     print(_format_table(robots))
     if args.json:
         report = {"map": str(args.map), "duration": round(watcher.sim_time, 3), "robots": robots}
@@ -272,30 +282,18 @@ def _zenoh_flags(args, listen: list[str]) -> list[str]:
     return flags
 
 
-def _connect(endpoint: str, prefix: str, stop: threading.Event,
+def _connect(endpoint: str, prefix: str, stop: threading.Event, children: Processes,
              timeout: float = 20.0) -> zenoh.Session:
     """A client session, once the server is up and answers its status query."""
-    deadline = time.monotonic() + timeout
-    config = make_config("client", connect=[endpoint])
-    session = None
+    server = children.children[0][1]
+    session = open_session(make_config("client", connect=[endpoint]), retry_for=timeout,
+                           stop=stop)
     try:
-        while time.monotonic() < deadline and not stop.is_set():
-            if session is None:
-                try:
-                    session = zenoh.open(config)
-                except zenoh.ZError:
-                    stop.wait(0.2)
-                    continue
-            for reply in session.get(keys.status_key(prefix), timeout=1.0):
-                if reply.ok is not None:
-                    decode(reply.ok.payload.to_bytes(), ServerStatus)
-                    result, session = session, None
-                    return result
-            stop.wait(0.2)
-    finally:
-        if session is not None:
-            session.close()
-    raise WallsimError(endpoint, "the server did not come up (see its log)")
+        wait_for_status(session, prefix, timeout, stop, alive=lambda: server.poll() is None)
+    except BaseException:
+        session.close()
+        raise
+    return session
 
 
 def _watch(watcher: Watcher, children: Processes, duration: float | None,

@@ -10,25 +10,26 @@ from __future__ import annotations
 import logging
 
 from common.logs import setup_logging
-from common.zconfig import add_zenoh_arguments, config_from_args, open_session, stop_on_signals
+from common.session import (
+    DEFAULT_ENDPOINT,
+    add_zenoh_arguments,
+    config_from_args,
+    open_session,
+    stop_on_signals,
+)
 
 log = logging.getLogger("wallsim.router")
-DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
 
 def add_arguments(parser) -> None:
-    add_zenoh_arguments(parser, default_mode="router", default_listen=[DEFAULT_LISTEN])
+    add_zenoh_arguments(parser, default_mode="router", default_listen=[DEFAULT_ENDPOINT])
 
 
 def run(args) -> int:
     setup_logging()
-    config = config_from_args(args)
     stop = stop_on_signals()
-    session = open_session(config)
-    try:
+    with open_session(config_from_args(args)) as session:
         log.info("router %s up", session.info.zid())
         stop.wait()
-    finally:
-        session.close()
     log.info("stopped")
     return 0

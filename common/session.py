@@ -1,16 +1,27 @@
-"""Zenoh session configuration shared by every wallsim process."""
+"""Zenoh sessions for every wallsim process: flags to a Config, opening, waiting, stopping.
+
+One idiom in every node's ``run()``::
+
+    stop = stop_on_signals()
+    with open_session(config_from_args(args), retry_for=..., stop=stop) as session:
+        ...
+"""
 
 from __future__ import annotations
 
 import json
 import signal
 import threading
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import msgspec
 import zenoh
 
+from common import keys
 from common.errors import WallsimError
+from common.messages import ServerStatus, decode
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -81,12 +92,67 @@ def config_from_args(args) -> zenoh.Config:
     return make_config(mode, listen, connect, args.config, args.multicast_scouting)
 
 
-def open_session(config: zenoh.Config) -> zenoh.Session:
-    """``zenoh.open``, with Zenoh's multi-line error turned into our one-line error."""
-    try:
-        return zenoh.open(config)
-    except zenoh.ZError as exc:
-        raise WallsimError("zenoh", f"cannot open a session: {exc}") from None
+class Stopped(Exception):
+    """``stop`` was set while a session was being opened or a server awaited."""
+
+
+RETRY_PERIOD = 0.25  # s between attempts to reach a router that is not up yet
+
+
+def open_session(config: zenoh.Config, *, retry_for: float = 0.0,
+                 stop: threading.Event | None = None,
+                 on_retry: Callable[[str], None] | None = None) -> zenoh.Session:
+    """``zenoh.open``, retried for ``retry_for`` seconds while no router answers (a client
+    fails at once when its router is down; math.inf: until ``stop``). Zenoh's multi-line
+    error becomes our one-line ``WallsimError``; ``on_retry(reason)`` hears the first
+    failure; a set ``stop`` raises ``Stopped``. The session is a context manager."""
+    deadline = time.monotonic() + retry_for
+    told = False
+    while True:
+        if stop is not None and stop.is_set():
+            raise Stopped()
+        try:
+            return zenoh.open(config)
+        except zenoh.ZError as exc:
+            reason = " ".join(str(exc).split()).split(" at /")[0] or "failed"
+            if time.monotonic() >= deadline:
+                raise WallsimError("zenoh", f"cannot open a session: {reason}") from None
+            if on_retry is not None and not told:
+                on_retry(reason)
+                told = True
+        wait = min(RETRY_PERIOD, max(0.0, deadline - time.monotonic()))
+        if stop is not None:
+            stop.wait(wait)
+        else:
+            time.sleep(wait)  # nothing to await: the router's port is not open yet
+
+
+def wait_for_status(session: zenoh.Session, prefix: str = keys.DEFAULT_PREFIX,
+                    timeout: float = 20.0, stop: threading.Event | None = None,
+                    alive: Callable[[], bool] | None = None) -> ServerStatus:
+    """The server's status, once it answers ``P/server/status`` (each query waits up to a
+    second for its reply). ``alive()`` false (say, the server process exited) or the
+    timeout raise WallsimError; a set ``stop`` raises ``Stopped``."""
+    deadline = time.monotonic() + timeout
+    key = keys.status_key(prefix)
+    while True:
+        if stop is not None and stop.is_set():
+            raise Stopped()
+        if alive is not None and not alive():
+            raise WallsimError(key, "the server exited before it answered (see its log)")
+        sent = time.monotonic()
+        for reply in session.get(key, timeout=min(1.0, max(0.05, deadline - sent))):
+            if reply.ok is not None:
+                try:
+                    return decode(reply.ok.payload.to_bytes(), ServerStatus)
+                except msgspec.DecodeError:
+                    break
+        if time.monotonic() >= deadline:
+            raise WallsimError(key, f"no server answered within {timeout:g} s")
+        # a refused or unanswered query returns at once: do not spin on it
+        pause = sent + 0.1 - time.monotonic()
+        if pause > 0:
+            (stop.wait if stop is not None else time.sleep)(pause)
 
 
 def stop_on_signals() -> threading.Event:

@@ -15,7 +15,6 @@ const COLOUR = {
   wall: '#1b2330',
   searching: '#3d7fe0',
   following: '#1f9d55',
-  lost: '#d8a400',
   unknown: '#8c96a3',
   outline: 'rgba(10, 16, 26, 0.85)',
   heading: '#ffffff',
@@ -23,7 +22,7 @@ const COLOUR = {
   label: '#1b2330',
   labelHalo: 'rgba(247, 248, 250, 0.9)',
 };
-const CLASSES = ['searching', 'following', 'lost', 'unknown'];
+const CLASSES = ['searching', 'following', 'unknown'];
 
 // Sonar cones: fill colour (r, g, b) of untracked and tracked sonars, and how dark a
 // reading is drawn: CONE_LEVELS steps from far (light) to near (dark).
@@ -40,19 +39,14 @@ const TRAIL_PALETTE = ['#4c78a8', '#e4572e', '#2a9d8f', '#9c6ade', '#d4a017',
 const TRAIL_LEVELS = 5;
 const trailAlpha = (level) => 0.85 - 0.6 * (level / (TRAIL_LEVELS - 1));
 
-// The paper's wall follower: search and found_wall are the searching mode; lost gives the
-// wall up and searches again; every zone behaviour follows a wall.
-const SEARCHING = new Set(['search', 'found_wall']);
-
-export function behaviourClass(behaviour) {
-  if (behaviour == null) return 'unknown';
-  if (SEARCHING.has(behaviour)) return 'searching';
-  if (behaviour === 'lost') return 'lost';
-  return 'following';
+// A robot's colour is its controller's own mode (RobotState.mode), never a guess from its
+// behaviour's name: searching or following; no state yet (or an older client): unknown.
+export function modeClass(mode) {
+  return mode === 'searching' || mode === 'following' ? mode : 'unknown';
 }
 
-export function behaviourColour(behaviour) {
-  return COLOUR[behaviourClass(behaviour)];
+export function modeColour(mode) {
+  return COLOUR[modeClass(mode)];
 }
 
 function hashHue(id) {
@@ -336,7 +330,7 @@ function drawBodies(ctx, px, robots, selected) {
   let selection = null;
   for (const r of robots) {
     const radius = Math.max(r.radius || 0.2, 3 * px);  // never smaller than 3 px
-    const cls = behaviourClass(r.behaviour);
+    const cls = modeClass(r.mode);
     const body = bodies[cls] ||= new Path2D();
     body.moveTo(r.x + radius, r.y);
     body.arc(r.x, r.y, radius, 0, Math.PI * 2);

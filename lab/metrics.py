@@ -1,7 +1,8 @@
 """Per-episode metrics of a wall-following run, from the TRUE trajectory and the map geometry.
 
-Plain NumPy (no Zenoh, no engine): the evaluation harness records the robot's true pose at a
-fixed rate and the controller's own counters, and this module turns them into numbers:
+Plain NumPy (no Zenoh, no engine; distances from server/geometry.py, the thresholds from
+robot/controller.py): the evaluation harness records the robot's true pose at a fixed rate
+and the controller's own counters, and this module turns them into numbers:
 
 * which wall the robot followed: the wall nearest to it most often once it had found one
   (``WorldMap.wall_ids`` / ``wall_names`` say which segments make up each wall);
@@ -24,6 +25,9 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+
+from robot.controller import ControllerParams, Thresholds
+from server.geometry import point_segment_distances
 
 CHUNK_ELEMENTS = 1 << 20  # points x segments per distance block (a few 8 MB arrays)
 
@@ -48,13 +52,16 @@ class Limits:
             )
 
     @classmethod
-    def for_range(
-        cls, max_range: float, fractions: Sequence[float] = (1 / 8, 2 / 8, 4 / 8, 7 / 8)
-    ) -> Limits:
-        """The paper's thresholds for a sonar of range ``max_range``: R/8, R/4, R/2, 7R/8."""
-        if len(fractions) != 4:
-            raise ValueError(f"fractions: expected 4 numbers, got {len(fractions)}")
-        return cls(*(float(max_range) * float(f) for f in fractions))
+    def for_params(cls, params: ControllerParams, max_range: float) -> Limits:
+        """The controller's own thresholds (robot/controller.py ``Thresholds``) in metres,
+        for a sonar of range ``max_range``: the paper's R/8, R/4, R/2, 7R/8 by default."""
+        t = Thresholds.for_range(float(max_range), params)
+        return cls(t.min_limit, t.min_range, t.max_range, t.max_limit)
+
+    @classmethod
+    def for_range(cls, max_range: float) -> Limits:
+        """The paper's thresholds (the controller's defaults) for a sonar of range R."""
+        return cls.for_params(ControllerParams(), max_range)
 
     @property
     def target(self) -> float:
@@ -121,21 +128,9 @@ def distances_to_walls(xy: np.ndarray, world_map) -> np.ndarray:
     starts = np.searchsorted(ids, present)
     rows = max(1, CHUNK_ELEMENTS // len(segments))
     for lo in range(0, len(xy), rows):
-        block = _point_segment_distances(xy[lo : lo + rows], segments)
+        block = point_segment_distances(xy[lo : lo + rows], segments)
         out[lo : lo + rows, present] = np.minimum.reduceat(block, starts, axis=1)
     return out
-
-
-def _point_segment_distances(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
-    """(K, N) distances from each point to each segment (a zero-length one is a point)."""
-    a, ab = segments[:, :2], segments[:, 2:] - segments[:, :2]
-    length2 = np.einsum("ij,ij->i", ab, ab)
-    ap = points[:, None, :] - a[None, :, :]  # (K, N, 2)
-    along = np.einsum("knj,nj->kn", ap, ab)
-    t = np.divide(along, length2, out=np.zeros_like(along), where=length2 > 0)
-    np.clip(t, 0.0, 1.0, out=t)
-    off = ap - t[..., None] * ab
-    return np.hypot(off[..., 0], off[..., 1])
 
 
 def followed_wall(dist_kw: np.ndarray, after_mask: np.ndarray) -> int | None:

@@ -1,0 +1,78 @@
+"""wallsim's vector map format (YAML: an arena, walls as polygons, polylines and arcs)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from common.errors import WallsimError
+from common.maps.schema import ArcSpec, ArenaSpec, VectorMapSpec, WallSpec
+from common.maps.world_map import WorldMap, build_world_map
+
+ARC_STEP = math.radians(5.0)  # default arc resolution: one vertex every 5 degrees
+
+
+def vector_map(path: Path, spec: VectorMapSpec) -> WorldMap:
+    if not spec.name.strip():
+        raise WallsimError(path, "name: expected a non-empty string")
+    bounds = _arena_bounds(path, spec.arena)
+    chains = [_arena_chain(bounds)] + [_wall_chain(path, i, w) for i, w in enumerate(spec.walls)]
+    pieces = [_chain_segments(points, closed) for points, closed in chains]
+    segments = np.vstack(pieces)
+    # The arena is wall 0, walls[i] is wall i + 1: one wall per entry, in file order.
+    ids = np.repeat(np.arange(len(pieces)), [len(p) for p in pieces])
+    names = ("arena",) + tuple(f"wall{i}" for i in range(len(spec.walls)))
+    return build_world_map(
+        path, spec.name, bounds, segments, spec.spawn, spec.start_region, "arena", (ids, names)
+    )
+
+
+def _arena_bounds(path: Path, arena: ArenaSpec) -> tuple[float, float, float, float]:
+    for low, high in (("xmin", "xmax"), ("ymin", "ymax")):
+        lo, hi = getattr(arena, low), getattr(arena, high)
+        if not lo < hi:
+            raise WallsimError(path, f"arena: expected {low} < {high}, got {low}={lo} {high}={hi}")
+    return (arena.xmin, arena.ymin, arena.xmax, arena.ymax)
+
+
+def _arena_chain(bounds: tuple[float, float, float, float]) -> tuple[np.ndarray, bool]:
+    xmin, ymin, xmax, ymax = bounds
+    return np.array([[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax]]), True
+
+
+def _wall_chain(path: Path, index: int, wall: WallSpec) -> tuple[np.ndarray, bool]:
+    """The wall's vertices and whether they close into a loop."""
+    kinds = [k for k in ("polygon", "polyline", "arc") if getattr(wall, k) is not None]
+    where = f"walls[{index}]"
+    if len(kinds) != 1:
+        got = " and ".join(kinds) if kinds else "none"
+        raise WallsimError(
+            path, f"{where}: expected exactly one of polygon, polyline or arc, got {got}"
+        )
+    kind = kinds[0]
+    if kind == "arc":
+        return _arc_points(wall.arc), False
+    points = getattr(wall, kind)
+    needed = 3 if kind == "polygon" else 2
+    if len(points) < needed:
+        raise WallsimError(
+            path, f"{where}.{kind}: expected at least {needed} points, got {len(points)}"
+        )
+    return np.array(points, dtype=np.float64), kind == "polygon"
+
+
+def _arc_points(arc: ArcSpec) -> np.ndarray:
+    count = arc.segments or max(1, math.ceil(abs(arc.end - arc.start) / ARC_STEP - 1e-9))
+    angles = np.linspace(arc.start, arc.end, count + 1)
+    cx, cy = arc.center
+    return np.column_stack([cx + arc.radius * np.cos(angles), cy + arc.radius * np.sin(angles)])
+
+
+def _chain_segments(points: np.ndarray, closed: bool) -> np.ndarray:
+    ends = np.roll(points, -1, axis=0) if closed else points[1:]
+    starts = points if closed else points[:-1]
+    segments = np.hstack([starts, ends])
+    keep = np.any(segments[:, :2] != segments[:, 2:], axis=1)  # a repeated closing vertex
+    return segments[keep]
