@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import sys
 import time
+from collections import Counter
 
 
 def setup_logging(level: int = logging.INFO) -> None:
@@ -26,3 +27,15 @@ class RateLimitedLog:
         if last is None or now - last >= self.period:
             self._last[kind] = now
             self.logger.warning("%s (%d so far)", message, count)
+
+
+class Rejections:
+    """Counts of refused inputs, by reason; logged once in a while, never raised."""
+
+    def __init__(self, logger: logging.Logger, period: float = 10.0):
+        self.counts: Counter = Counter()
+        self.log = RateLimitedLog(logger, period)
+
+    def count(self, reason: str, detail: str) -> None:
+        self.counts[reason] += 1
+        self.log.warning(reason, f"rejected ({reason}): {detail}", self.counts[reason])

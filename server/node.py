@@ -3,7 +3,8 @@
 A thin shell. One loop owns the World: it drains every Zenoh channel (queries, commands,
 liveliness), steps the engine in fixed physics ticks paced by the wall clock, and publishes
 what the tick produced. Handlers are channels polled from the loop, never callbacks, so no
-lock is needed and a slow client can never stall the simulation.
+lock is needed and a slow client can never stall the simulation. The queryables' handlers
+are in server/requests.py, the publishers in server/outputs.py.
 """
 
 from __future__ import annotations
@@ -13,8 +14,7 @@ import math
 import queue
 import threading
 import time
-from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import msgspec
 import zenoh
@@ -22,27 +22,14 @@ import zenoh
 from common import keys
 from common.args import check_positive
 from common.description import load_description, validate_description
-from common.errors import WallsimError
-from common.logs import RateLimitedLog, setup_logging
+from common.logs import Rejections, setup_logging
 from common.maps import WorldMap, load_map
 from common.messages import (
-    ULTRASOUND,
-    Clock,
-    Collision,
-    DeleteRequest,
-    Error,
-    MapInfo,
-    MoveRequest,
-    Odometry,
-    Range,
-    ResetRequest,
     RobotDescription,
     ServerStatus,
-    Spawned,
     SpawnRequest,
     Twist,
     decode,
-    encode,
     is_finite,
 )
 from common.session import (
@@ -52,24 +39,16 @@ from common.session import (
     open_session,
     stop_on_signals,
 )
-from server.engine import PlacementError, StepResult, World
+from server.engine import World
 from server.faults import parse_fault
+from server.outputs import Outputs
+from server.requests import Requests
 
 log = logging.getLogger("wallsim.server")
 
 MAX_CATCH_UP = 0.25  # s of simulated time: further behind than this, the clock re-anchors
 CHANNEL_DEPTH = 65536
 LATE_COMMANDS = 2.0  # wall s after a delete during which its robot's commands are dropped quietly
-
-
-@dataclass
-class RobotLink:
-    """A robot's publishers (kept referenced: dropping one undeclares it)."""
-
-    sonars: dict[str, zenoh.Publisher]
-    odom: zenoh.Publisher
-    collision: zenoh.Publisher
-    odom_seq: int = 0
 
 
 @dataclass
@@ -83,52 +62,23 @@ class ServerOptions:
     lockstep_timeout: float = 1.0  # wall s a live robot may take to answer a sensor tick
 
 
-@dataclass
-class Rejections:
-    """Counts of dropped inputs, by reason; logged once in a while, never raised."""
-
-    counts: Counter = field(default_factory=Counter)
-    log: RateLimitedLog = field(default_factory=lambda: RateLimitedLog(log, period=10.0))
-
-    def count(self, reason: str, detail: str) -> None:
-        self.counts[reason] += 1
-        self.log.warning(reason, f"rejected ({reason}): {detail}", self.counts[reason])
-
-
 class ServerNode:
     def __init__(self, session: zenoh.Session, world: World, options: ServerOptions):
         self.session = session
         self.world = world
         self.options = options
-        self.prefix = options.prefix
+        self.prefix = p = options.prefix
         self.default_description = options.default_description or load_description()
-        self.rejected = Rejections()
+        self.rejected = Rejections(log)
         # lockstep must lose nothing (a lost reading stalls a tick); otherwise, the newest wins
-        self._congestion = (zenoh.CongestionControl.BLOCK if options.lockstep
-                            else zenoh.CongestionControl.DROP)
+        congestion = (zenoh.CongestionControl.BLOCK if options.lockstep
+                      else zenoh.CongestionControl.DROP)
+        self.outputs = Outputs(session, p, congestion)
+        self.requests = Requests(self)
         self._reset_clock = True  # (re)anchor the pacing on the next loop turn
-        self._links: dict[str, RobotLink] = {}
         self._next_robot_number = 0
-        p = self.prefix
-        fifo = zenoh.handlers.FifoChannel
-        self._queryables = {
-            keys.map_key(p): (session.declare_queryable(keys.map_key(p), fifo(256)),
-                              self._on_map),
-            keys.spawn_key(p): (session.declare_queryable(keys.spawn_key(p), fifo(1024)),
-                                self._on_spawn),
-            keys.delete_key(p): (session.declare_queryable(keys.delete_key(p), fifo(1024)),
-                                 self._on_delete),
-            keys.move_key(p): (session.declare_queryable(keys.move_key(p), fifo(1024)),
-                               self._on_move),
-            keys.status_key(p): (session.declare_queryable(keys.status_key(p), fifo(256)),
-                                 self._on_status),
-            keys.reset_key(p): (session.declare_queryable(keys.reset_key(p), fifo(64)),
-                                self._on_reset),
-        }
         # commands land in a queue the loop can block on (lockstep waits for answers)
         self._command_queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._descriptions = session.declare_queryable(keys.any_robot(p, "description"),
-                                                       fifo(1024))
         self._commands = session.declare_subscriber(
             keys.any_robot(p, "cmd_vel"),
             lambda sample: self._command_queue.put((str(sample.key_expr),
@@ -137,11 +87,9 @@ class ServerNode:
         self._spawned_at: dict[str, float] = {}  # wall time of each spawn, for lockstep
         self._deleted_at: dict[str, float] = {}  # wall time of each delete (late commands)
         self._answers: dict[str, int] = {}    # lockstep: robot id -> the seq it must answer
-        self._alive = session.liveliness().declare_subscriber(keys.any_alive(p), fifo(4096),
+        self._alive = session.liveliness().declare_subscriber(keys.any_alive(p),
+                                                              zenoh.handlers.FifoChannel(4096),
                                                               history=True)
-        self._clock = session.declare_publisher(keys.clock_key(p))
-        self._map_reply = encode(MapInfo(world.map.name, tuple(world.map.bounds),
-                                         [tuple(s) for s in world.map.segments.tolist()]))
 
     # ------------------------------------------------------------------ the loop
     def run(self, stop: threading.Event) -> None:
@@ -173,13 +121,13 @@ class ServerNode:
                     wait = (world.sim_time + tick - target) / rtf
                     stop.wait(min(wait, 0.005))
                     continue
-            self.publish(world.step(tick))
+            self.outputs.publish(world.step(tick))
             if world.sim_time >= next_odom - 1e-9:
                 next_odom = world.sim_time + odom_period
-                self.publish_odometry()
+                self.outputs.publish_odometry(world)
             if world.sim_time >= next_clock - 1e-9:
                 next_clock = world.sim_time + clock_period
-                self._clock.put(encode(Clock(world.sim_time, rtf)))
+                self.outputs.publish_clock(world.sim_time, rtf)
 
     def run_lockstep(self, stop: threading.Event) -> None:
         """Each sensor tick waits until every live robot has answered its readings.
@@ -207,9 +155,9 @@ class ServerNode:
                     stop.wait(min(ahead, 0.05))
                     continue
             result = world.step_to_next_reading()
-            self.publish(result)
-            self.publish_odometry()
-            self._clock.put(encode(Clock(world.sim_time, rtf)))
+            self.outputs.publish(result)
+            self.outputs.publish_odometry(world)
+            self.outputs.publish_clock(world.sim_time, rtf)
             self._answers = {}
             for reading in result.readings:
                 if reading.robot_id in self._tokens:
@@ -253,41 +201,7 @@ class ServerNode:
             except queue.Empty:
                 break
             self._on_command(key, data)
-        for key, (queryable, handler) in self._queryables.items():
-            while (query := queryable.try_recv()) is not None:
-                with query:
-                    handler(query, key)
-        while (query := self._descriptions.try_recv()) is not None:
-            with query:
-                self._on_description(query)
-
-    # ------------------------------------------------------------------ publishing
-    def publish(self, result: StepResult) -> None:
-        for reading in result.readings:
-            link = self._links.get(reading.robot_id)
-            if link is None:
-                continue
-            s = reading.sensor
-            message = Range(reading.stamp, reading.seq, f"{reading.robot_id}/{s.name}",
-                            ULTRASOUND, s.field_of_view, s.min_range, s.max_range, reading.range)
-            link.sonars[s.name].put(encode(message))
-        for event in result.collisions:
-            log.info("collision: %s at (%.3f, %.3f), %d so far", event.robot_id, event.x,
-                     event.y, event.count)
-            link = self._links.get(event.robot_id)
-            if link is not None:
-                link.collision.put(encode(Collision(event.stamp, event.x, event.y, event.count)))
-
-    def publish_odometry(self) -> None:
-        now = self.world.sim_time
-        poses = self.world.poses()
-        for row, robot_id in enumerate(self.world.robot_ids):
-            link = self._links[robot_id]
-            linear, angular = self.world.velocity(robot_id)
-            x, y, theta = poses[row]
-            link.odom.put(encode(Odometry(now, link.odom_seq, float(x), float(y), float(theta),
-                                          linear, angular)))
-            link.odom_seq += 1
+        self.requests.poll()
 
     # ------------------------------------------------------------------ inputs
     def _on_command(self, key: str, data: bytes) -> None:
@@ -317,99 +231,14 @@ class ServerNode:
             return
         self._tokens.discard(robot_id)
         if robot_id in self.world:
-            self._remove(robot_id, "its liveliness token is gone")
+            self.remove_robot(robot_id, "its liveliness token is gone")
 
-    # Replies go out on the queryable's own key, so that a wildcard query gets one distinct
-    # reply per queryable; requests that change the world must name their key exactly.
-    def _on_map(self, query: zenoh.Query, key: str) -> None:
-        query.reply(key, self._map_reply)
-
-    def _on_status(self, query: zenoh.Query, key: str) -> None:
-        query.reply(key, encode(self._status()))
-
-    def _on_description(self, query: zenoh.Query) -> None:
-        """``P/robots/<id>/description``: one reply per robot the query's key names."""
-        asked = zenoh.KeyExpr(str(query.key_expr))
-        for robot_id in self.world.robot_ids:
-            key = keys.description_key(self.prefix, robot_id)
-            if asked.intersects(zenoh.KeyExpr(key)):
-                query.reply(key, encode(self.world.description(robot_id)))
-
-    def _on_reset(self, query: zenoh.Query, key: str) -> None:
-        request = self._decode_query(query, key, ResetRequest, empty_ok=True)
-        if request is None:
-            return
-        if len(self.world):
-            self._refuse(query, "reset", f"delete the {len(self.world)} robots first")
-            return
-        if request.seed is not None and not 0 <= request.seed < 2**63:
-            self._refuse(query, "reset", "seed: expected an integer in [0, 2^63)")
-            return
-        self.world.reset(request.seed)
-        self._reset_clock = True
-        log.info("reset: simulated time 0, seed %d", self.world.seed)
-        query.reply(key, encode(self._status()))
-
-    def _status(self) -> ServerStatus:
+    # ------------------------------------------------------------------ world changes
+    def status(self) -> ServerStatus:
         return ServerStatus(self.world.map.name, self.world.robot_ids, self.world.sim_time,
                             self.options.realtime_factor, dict(self.rejected.counts))
 
-    def _on_spawn(self, query: zenoh.Query, key: str) -> None:
-        request = self._decode_query(query, key, SpawnRequest, empty_ok=True)
-        if request is None:
-            return
-        try:
-            robot_id = self._spawn(request)
-        except (PlacementError, WallsimError, ValueError, zenoh.ZError) as exc:
-            self._refuse(query, "spawn", str(exc))
-            return
-        query.reply(key, encode(Spawned(robot_id, self.world.pose(robot_id),
-                                        self.world.sim_time)))
-
-    def _on_delete(self, query: zenoh.Query, key: str) -> None:
-        request = self._decode_query(query, key, DeleteRequest)
-        if request is None:
-            return
-        if request.id not in self.world:
-            self._refuse(query, "delete", f"unknown robot id {request.id!r}")
-            return
-        self._remove(request.id, "deleted on request")
-        query.reply(key, encode(DeleteRequest(request.id)))
-
-    def _on_move(self, query: zenoh.Query, key: str) -> None:
-        request = self._decode_query(query, key, MoveRequest)
-        if request is None:
-            return
-        try:
-            self.world.move(request.id, request.pose)
-        except PlacementError as exc:
-            self._refuse(query, "move", str(exc))
-            return
-        pose = self.world.pose(request.id)
-        log.info("moved %s to (%.3f, %.3f, %.3f)", request.id, pose.x, pose.y, pose.theta)
-        query.reply(key, encode(Spawned(request.id, pose, self.world.sim_time)))
-
-    # ------------------------------------------------------------------ helpers
-    def _decode_query(self, query: zenoh.Query, key: str, kind: type, empty_ok: bool = False):
-        if str(query.key_expr) != key:
-            self._refuse(query, "bad_query", f"{query.key_expr}: name {key} exactly, "
-                         "without wildcards")
-            return None
-        payload = query.payload
-        data = payload.to_bytes() if payload is not None else b""
-        if not data and empty_ok:
-            return kind()
-        try:
-            return decode(data, kind)
-        except msgspec.DecodeError as exc:
-            self._refuse(query, "bad_query", f"{query.key_expr}: invalid payload: {exc}")
-            return None
-
-    def _refuse(self, query: zenoh.Query, reason: str, message: str) -> None:
-        self.rejected.count(reason, message)
-        query.reply_err(encode(Error(message)))
-
-    def _spawn(self, request: SpawnRequest) -> str:
+    def spawn_robot(self, request: SpawnRequest) -> str:
         robot_id = request.id if request.id is not None else self._new_robot_id()
         if not keys.valid_robot_id(robot_id):
             raise ValueError(f"invalid robot id {robot_id!r}: use letters, digits, '_', '-', "
@@ -424,23 +253,13 @@ class ServerNode:
             raise ValueError(f"seed: expected an integer in [0, 2^63), got {request.seed}")
         if robot_id in self.world:
             raise ValueError(f"duplicate robot id {robot_id!r}")
-        p = self.prefix
-        def publisher(key: str) -> zenoh.Publisher:
-            return self.session.declare_publisher(key, congestion_control=self._congestion)
-
-        link = RobotLink(  # declared first: a body never exists without its publishers
-            sonars={s.name: publisher(keys.sonar_key(p, robot_id, s.name))
-                    for s in description.sensors},
-            odom=publisher(keys.odom_key(p, robot_id)),
-            collision=publisher(keys.collision_key(p, robot_id)))
+        self.outputs.add_robot(robot_id, description)  # first: no body without publishers
         try:
             placement = self.world.spawn(robot_id, description, pose=request.pose,
                                          region=region, seed=request.seed)
         except Exception:
-            for publisher in (*link.sonars.values(), link.odom, link.collision):
-                publisher.undeclare()
+            self.outputs.remove_robot(robot_id)
             raise
-        self._links[robot_id] = link
         self._spawned_at[robot_id] = time.monotonic()
         pose = placement.pose
         how = (f", default pose after {placement.tries} tries" if placement.fallback else "")
@@ -454,7 +273,7 @@ class ServerNode:
             if robot_id not in self.world:
                 return robot_id
 
-    def _remove(self, robot_id: str, why: str) -> None:
+    def remove_robot(self, robot_id: str, why: str) -> None:
         self.world.remove(robot_id)
         now = time.monotonic()
         self._deleted_at = {rid: t for rid, t in self._deleted_at.items()
@@ -462,10 +281,7 @@ class ServerNode:
         self._deleted_at[robot_id] = now
         self._answers.pop(robot_id, None)
         self._spawned_at.pop(robot_id, None)
-        link = self._links.pop(robot_id, None)
-        if link is not None:
-            for publisher in (*link.sonars.values(), link.odom, link.collision):
-                publisher.undeclare()
+        self.outputs.remove_robot(robot_id)
         log.info("deleted %s (%s)", robot_id, why)
 
 

@@ -150,9 +150,10 @@ def test_message_types_are_found():
 
 
 def test_every_rejection_reason_is_documented():
-    source = (ROOT / "server" / "node.py").read_text(encoding="utf-8")
+    source = "".join(path.read_text(encoding="utf-8")
+                     for path in sorted((ROOT / "server").glob("*.py")))
     reasons = set(re.findall(r"(?:\.count|_refuse)\((?:query, )?\"(\w+)\"", source))
-    assert {"malformed", "bad_query"} <= reasons, "the reasons were not found in server/node.py"
+    assert {"malformed", "bad_query"} <= reasons, "the reasons were not found in server/"
     body = section(doc_text(), "ServerStatus")
     for reason in reasons:
         assert f"| `{reason}` |" in body, f"rejected reason {reason!r} is not documented"
