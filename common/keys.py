@@ -71,6 +71,11 @@ def description_key(prefix: str, robot_id: str) -> str:
     return f"{robot_key(prefix, robot_id)}/description"
 
 
+def faults_key(prefix: str, robot_id: str) -> str:
+    """Queryable: the robot's sensor faults, read, set and cleared at run time."""
+    return f"{robot_key(prefix, robot_id)}/faults"
+
+
 def sonar_key(prefix: str, robot_id: str, sensor: str) -> str:
     return f"{robot_key(prefix, robot_id)}/sonar/{sensor}"
 

@@ -17,6 +17,7 @@ from msgspec import Meta, Struct
 
 PositiveFloat = Annotated[float, Meta(gt=0)]
 NonNegativeFloat = Annotated[float, Meta(ge=0)]
+Probability = Annotated[float, Meta(ge=0, le=1)]
 
 ULTRASOUND = 0  # sensor_msgs/Range radiation types
 INFRARED = 1
@@ -49,7 +50,12 @@ class SensorDescription(Struct, forbid_unknown_fields=True):
     min_range: NonNegativeFloat = 0.3
     max_range: PositiveFloat = 3.0
     rate: PositiveFloat = 10.0
-    noise_std: NonNegativeFloat = 0.0
+    noise_std: NonNegativeFloat = 0.0  # m: Gaussian range noise, constant part
+    # More range noise (server/faults.py applies it; all seeded): Gaussian with a std of
+    # this fraction of the range; a lost echo (+inf); a spurious echo, uniform in range
+    noise_proportional: Annotated[float, Meta(ge=0, le=1)] = 0.0
+    dropout_probability: Probability = 0.0
+    outlier_probability: Probability = 0.0
     rays: Annotated[int, Meta(ge=0, le=361)] = 0  # 0: one ray per degree of cone, at least 2
     type: Literal["sonar"] = "sonar"
 
@@ -108,6 +114,30 @@ class DeleteRequest(Struct):
 class MoveRequest(Struct):
     id: str
     pose: Pose
+
+
+class SensorFault(Struct):
+    """A sensor fault (server/faults.py): ``kind`` silent, stuck, noisy (``arg`` the std,
+    m) or dropout (``arg`` the probability), from ``at`` s after the robot's spawn."""
+
+    sensor: str
+    kind: str
+    at: float = 0.0
+    arg: float | None = None
+
+
+class FaultsRequest(Struct):
+    """``P/robots/<id>/faults``: ``faults`` replaces the robot's run-time faults ([] clears
+    them); None (or an empty payload) only asks which are in force."""
+
+    faults: list[SensorFault] | None = None
+
+
+class RobotFaults(Struct):
+    """The faults in force on a robot: the server's ``--fault`` ones, then the run-time ones."""
+
+    id: str
+    faults: list[SensorFault]
 
 
 class Error(Struct):

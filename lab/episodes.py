@@ -37,6 +37,16 @@ from robot.pilot import Pilot
 from server.engine import World
 
 EPISODE_ROBOT = "robot0"
+ROBOT_SEED_STRIDE = 1_000_003  # robot k of an episode with seed s draws its start from s + k * this
+
+
+def robot_ids(count: int) -> list[str]:
+    """The robots of an episode: robot0 (seeded by the episode's seed, as with one), robot1..."""
+    return [f"robot{k}" for k in range(count)]
+
+
+def robot_seed(seed: int, k: int) -> int:
+    return seed + k * ROBOT_SEED_STRIDE
 
 
 @dataclass(frozen=True)
@@ -45,6 +55,7 @@ class EpisodeSpec:
     seed: int
     duration: float  # simulated seconds
     region: Region | None = None
+    robots: int = 1  # robots in the episode's world, each from its own random start
 
 
 @dataclass
@@ -56,6 +67,8 @@ class EpisodeRecord:
     t: list[float] = field(default_factory=list)      # at every sensor tick
     xy: list[tuple[float, float]] = field(default_factory=list)
     tracked: list[bool] = field(default_factory=list)
+    heading: list[float] = field(default_factory=list)  # the true theta at each sample
+    robot: str = EPISODE_ROBOT
     collisions: int = 0
     found_wall_at: float | None = None
     tracking_losses: int = 0
@@ -65,29 +78,53 @@ class EpisodeRecord:
 def run_inproc(spec: EpisodeSpec, world_map, description: RobotDescription, params,
                faults=()) -> EpisodeRecord:
     """One episode with the engine and the controller in this process (no Zenoh): the
-    engine-controller loop of server/engine.py and robot/pilot.py, with no transport."""
+    engine-controller loop of server/engine.py and robot/pilot.py, with no transport.
+    The record of robot0 (``run_inproc_robots`` gives every robot's)."""
+    return run_inproc_robots(spec, world_map, description, params, faults)[0]
+
+
+def run_inproc_robots(spec: EpisodeSpec, world_map, description: RobotDescription, params,
+                      faults=()) -> list[EpisodeRecord]:
+    """One episode with ``spec.robots`` robots in one world, each with its own pilot (robot
+    k placed from seed ``robot_seed(spec.seed, k)``); a record per robot, in id order."""
     world = World(world_map, faults=list(faults))
     world.reset(spec.seed)
-    placement = world.spawn(EPISODE_ROBOT, description, region=spec.region, seed=spec.seed)
-    pilot = Pilot(description, params)
-    record = EpisodeRecord(spec, (placement.pose.x, placement.pose.y, placement.pose.theta))
+    ids = robot_ids(spec.robots)
+    pilots, records = {}, {}
+    for k, robot_id in enumerate(ids):
+        placement = world.spawn(robot_id, description, region=spec.region,
+                                seed=robot_seed(spec.seed, k))
+        pilots[robot_id] = Pilot(description, params)
+        pose = placement.pose
+        records[robot_id] = EpisodeRecord(spec, (pose.x, pose.y, pose.theta), robot=robot_id)
+    row_of = {robot_id: row for row, robot_id in enumerate(world.robot_ids)}
     while world.sim_time < spec.duration - 1e-9:
         result = world.step_to_next_reading()
-        record.collisions += sum(e.stamp <= spec.duration + 1e-9 for e in result.collisions)
+        for event in result.collisions:
+            if event.stamp <= spec.duration + 1e-9:
+                records[event.robot_id].collisions += 1
         if result.sim_time > spec.duration + 1e-9:
             break
-        x, y, _ = world.poses()[0]  # a sample per sensor tick, as the lockstep odometry
-        record.t.append(result.sim_time)
-        record.xy.append((float(x), float(y)))
-        if not result.readings:
-            continue  # every sonar silent: the robot client has nothing to answer
-        command = pilot.step(result.sim_time, ((r.sensor.name, r.stamp, r.range)
-                                               for r in result.readings))
-        world.command(EPISODE_ROBOT, command.linear, command.angular)
-    record.found_wall_at = pilot.state.wall_found_at
-    record.tracking_losses = pilot.state.tracking_losses
-    record.tracked = _tracked_at(record)
-    return record
+        poses = world.poses()  # a sample per sensor tick, as the lockstep odometry
+        for robot_id in ids:
+            x, y, theta = poses[row_of[robot_id]]
+            record = records[robot_id]
+            record.t.append(result.sim_time)
+            record.xy.append((float(x), float(y)))
+            record.heading.append(float(theta))
+        readings: dict[str, list] = {}
+        for r in result.readings:
+            readings.setdefault(r.robot_id, []).append((r.sensor.name, r.stamp, r.range))
+        for robot_id in ids:  # every sonar silent: the robot client has nothing to answer
+            if robot_id in readings:
+                command = pilots[robot_id].step(result.sim_time, readings[robot_id])
+                world.command(robot_id, command.linear, command.angular)
+    for robot_id in ids:
+        record, state = records[robot_id], pilots[robot_id].state
+        record.found_wall_at = state.wall_found_at
+        record.tracking_losses = state.tracking_losses
+        record.tracked = _tracked_at(record)
+    return [records[robot_id] for robot_id in ids]
 
 
 # ---------------------------------------------------------------------- over Zenoh
@@ -134,71 +171,99 @@ class LockstepServer:
 
 
 def run_zenoh(spec: EpisodeSpec, server: LockstepServer, log_path: Path,
-              description: Path | None, params: Path | None) -> EpisodeRecord:
-    """One episode: reset the lockstep server, start a real robot process, record."""
+              description: Path | None, params: Path | None,
+              follow: str | None = None) -> EpisodeRecord:
+    """One episode over Zenoh; robot0's record (``run_zenoh_robots`` gives every robot's)."""
+    return run_zenoh_robots(spec, server, log_path, description, params, follow)[0]
+
+
+def run_zenoh_robots(spec: EpisodeSpec, server: LockstepServer, log_path: Path,
+                     description: Path | None, params: Path | None,
+                     follow: str | None = None) -> list[EpisodeRecord]:
+    """One episode: reset the lockstep server, start a real robot process per robot of the
+    spec (robot k seeded as in ``run_inproc_robots``), record each one."""
     p = server.prefix
     server.query(keys.reset_key(p), ResetRequest(seed=spec.seed), ServerStatus)
-    record = EpisodeRecord(spec)
+    ids = robot_ids(spec.robots)
+    records = {robot_id: EpisodeRecord(spec, robot=robot_id) for robot_id in ids}
     samples: queue.SimpleQueue = queue.SimpleQueue()
     lock = threading.Lock()
     within = spec.duration + 1e-9
+    modes: dict[str, list] = {robot_id: [] for robot_id in ids}  # each state message's mode
 
     def on_odom(sample) -> None:
-        samples.put(decode(sample.payload.to_bytes(), Odometry))
-
-    modes = []  # the controller's mode at each state message (every change is one)
+        samples.put((keys.robot_id_of(str(sample.key_expr), p),
+                     decode(sample.payload.to_bytes(), Odometry)))
 
     def on_state(sample) -> None:
+        robot_id = keys.robot_id_of(str(sample.key_expr), p)
         message = decode(sample.payload.to_bytes(), RobotState)
-        if message.stamp > within:
+        if message.stamp > within or robot_id not in records:
             return
         with lock:
+            record, seen = records[robot_id], modes[robot_id]
             if message.mode == FOLLOWING and record.found_wall_at is None:
                 record.found_wall_at = message.stamp
-            if message.mode == SEARCHING and modes and modes[-1] == FOLLOWING:
+            if message.mode == SEARCHING and seen and seen[-1] == FOLLOWING:
                 record.tracking_losses += 1  # the wall given up
-            modes.append(message.mode)
+            seen.append(message.mode)
 
     def on_collision(sample) -> None:
+        robot_id = keys.robot_id_of(str(sample.key_expr), p)
         event = decode(sample.payload.to_bytes(), Collision)
-        if event.stamp <= within:
+        if event.stamp <= within and robot_id in records:
             with lock:
-                record.collisions += 1
+                records[robot_id].collisions += 1
 
     session = server.session
-    subscribers = [
-        session.declare_subscriber(keys.odom_key(p, EPISODE_ROBOT), on_odom),
-        session.declare_subscriber(keys.state_key(p, EPISODE_ROBOT), on_state),
-        session.declare_subscriber(keys.collision_key(p, EPISODE_ROBOT), on_collision),
-    ]
-    argv = ["robot", "--id", EPISODE_ROBOT, "-e", server.endpoint, "--seed", str(spec.seed),
-            "--prefix", p]
-    if spec.region is not None:
-        argv += ["--x-range", *map(repr, spec.region.x), "--y-range", *map(repr, spec.region.y)]
-    if description is not None:
-        argv += ["--description", str(description)]
-    if params is not None:
-        argv += ["--params", str(params)]
+    subscribers = []
+    for robot_id in ids:
+        subscribers += [
+            session.declare_subscriber(keys.odom_key(p, robot_id), on_odom),
+            session.declare_subscriber(keys.state_key(p, robot_id), on_state),
+            session.declare_subscriber(keys.collision_key(p, robot_id), on_collision),
+        ]
+    robots = []
     with open(log_path, "ab") as log:
-        robot = start_wallsim(argv, log)
         try:
-            while True:
+            for k, robot_id in enumerate(ids):
+                argv = ["robot", "--id", robot_id, "-e", server.endpoint, "--seed",
+                        str(robot_seed(spec.seed, k)), "--prefix", p]
+                if spec.region is not None:
+                    argv += ["--x-range", *map(repr, spec.region.x),
+                             "--y-range", *map(repr, spec.region.y)]
+                if description is not None:
+                    argv += ["--description", str(description)]
+                if params is not None:
+                    argv += ["--params", str(params)]
+                if follow is not None:
+                    argv += ["--follow", follow]
+                robots.append(start_wallsim(argv, log))
+            finished: set[str] = set()
+            while len(finished) < len(ids):
                 try:
-                    odom = samples.get(timeout=30)
+                    robot_id, odom = samples.get(timeout=30)
                 except queue.Empty:
-                    raise WallsimError(log_path, "the robot stopped answering") from None
+                    raise WallsimError(log_path, "the robots stopped answering") from None
+                record = records.get(robot_id)
+                if record is None or robot_id in finished:
+                    continue
                 if odom.seq == 0:
                     record.start = (odom.x, odom.y, odom.theta)
                 if odom.stamp > within:
-                    break  # the answers to the last tick (its state) came before this
+                    finished.add(robot_id)  # the answers to the last tick came before this
+                    continue
                 record.t.append(odom.stamp)
                 record.xy.append((odom.x, odom.y))
+                record.heading.append(odom.theta)
         finally:
-            stop(robot)
+            for robot in robots:
+                stop(robot)
             for subscriber in subscribers:
                 subscriber.undeclare()
-    record.tracked = _tracked_at(record)
-    return record
+    for record in records.values():
+        record.tracked = _tracked_at(record)
+    return [records[robot_id] for robot_id in ids]
 
 
 def _tracked_at(record: EpisodeRecord) -> list[bool]:
@@ -211,6 +276,10 @@ def _tracked_at(record: EpisodeRecord) -> list[bool]:
 def as_arrays(record: EpisodeRecord) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return (np.asarray(record.t, float), np.asarray(record.xy, float).reshape(-1, 2),
             np.asarray(record.tracked, bool))
+
+
+def headings(record: EpisodeRecord) -> np.ndarray | None:
+    return np.asarray(record.heading, float) if len(record.heading) == len(record.t) else None
 
 
 def start_pose(record: EpisodeRecord) -> dict:

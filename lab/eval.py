@@ -5,7 +5,13 @@ is given) and a random heading from its own seed (``--seed K``: episodes K, K+1,
 for ``--duration`` simulated seconds, and is judged from the true pose and the map's
 geometry. ``--transport inproc`` steps the engine and the controller in this process;
 ``zenoh`` runs real ``wallsim server --lockstep`` and ``wallsim robot`` processes. Both give
-the same trajectories for the same seed.
+the same trajectories for the same seed (with ``--robots 1``: over Zenoh, more robots join
+the world as their processes come up).
+
+Beyond the paper: ``--robots K`` puts K robots in each episode's world (robot k from its own
+start; metrics per robot, the summary over every robot), ``--follow`` asks for a wall
+(``any``, the paper's, ``outer``, ``inner``, ``left``, ``right``: the controller's ``follow``
+parameter) and reports whether the robot followed that one.
 """
 
 from __future__ import annotations
@@ -29,17 +35,19 @@ from lab.episodes import (
     EpisodeSpec,
     LockstepServer,
     as_arrays,
-    run_inproc,
-    run_zenoh,
+    headings,
+    run_inproc_robots,
+    run_zenoh_robots,
     start_pose,
 )
-from lab.metrics import Limits, Trajectory, episode_metrics, summarize
-from robot.controller import load_params
-from server.faults import parse_fault
+from lab.metrics import FOLLOW_CHOICES, Limits, Trajectory, episode_metrics, summarize
+from robot.controller import load_params, with_follow
+from server.faults import FORM, parse_fault
 
 EPISODE_KEYS = ("seed", "start", "success", "collisions", "found_wall_at", "wall",
                 "time_in_band", "time_in_limits", "mean_abs_error", "tracking_losses", "laps",
-                "distance_travelled")
+                "distance_travelled", "robot", "wall_kind", "wall_side", "on_obstacle",
+                "settled_at", "as_asked")
 
 
 def add_arguments(parser) -> None:
@@ -55,9 +63,15 @@ def add_arguments(parser) -> None:
     parser.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
     parser.add_argument("--jobs", type=int, default=1, metavar="J",
                         help="episodes run side by side (processes; servers for zenoh)")
-    parser.add_argument("--fault", action="append", default=[], metavar="SENSOR:silent@T",
-                        help="the sensor stops answering T simulated seconds into each "
-                        "episode (ROBOT:SENSOR:silent@T also accepted); repeatable")
+    parser.add_argument("--fault", action="append", default=[], metavar="SENSOR:KIND@T[:ARG]",
+                        help="a sensor fault from T simulated seconds into each episode: "
+                        "silent, stuck, noisy@T:STD, dropout@T:P (ROBOT:SENSOR:KIND@T[:ARG] "
+                        "also accepted); repeatable")
+    parser.add_argument("--robots", type=int, default=1, metavar="K",
+                        help="robots in each episode's world, each from its own start")
+    parser.add_argument("--follow", choices=FOLLOW_CHOICES, default=None,
+                        help="the wall to follow (default: the params file's, 'any' as the "
+                        "paper: the first one met)")
     parser.add_argument("--json", default=None, metavar="OUT")
     parser.add_argument("--csv", default=None, metavar="OUT")
     parser.add_argument("--plot", default=None, metavar="OUT.png")
@@ -66,7 +80,7 @@ def add_arguments(parser) -> None:
 
 
 def _fault_texts(faults: list[str]) -> list[str]:
-    texts = [f if f.count(":") >= 2 else f"*:{f}" for f in faults]
+    texts = [f if f.split("@", 1)[0].count(":") >= 2 else f"*:{f}" for f in faults]
     for text in texts:
         parse_fault(text)  # a bad fault fails now, with its one-line error
     return texts
@@ -79,6 +93,8 @@ def _validate(args):
         raise WallsimError("--duration", f"expected a positive number, got {args.duration}")
     if args.jobs < 1:
         raise WallsimError("--jobs", f"expected at least 1, got {args.jobs}")
+    if args.robots < 1:
+        raise WallsimError("--robots", f"expected at least 1, got {args.robots}")
     if args.seed < 0:
         raise WallsimError("--seed", f"expected a non-negative integer, got {args.seed}")
     region = region_from_args(args)
@@ -96,20 +112,24 @@ def _validate(args):
 def run(args) -> int:
     map_path, world_map, region = _validate(args)
     description = load_description(args.description)
-    params = load_params(args.params)
+    params = with_follow(load_params(args.params), args.follow)
     faults = _fault_texts(args.fault)
-    specs = [EpisodeSpec(i, args.seed + i, args.duration, region) for i in range(args.episodes)]
+    specs = [EpisodeSpec(i, args.seed + i, args.duration, region, args.robots)
+             for i in range(args.episodes)]
     progress = Progress(len(specs), enabled=not args.quiet and sys.stderr.isatty())
     if args.transport == "inproc":
         records = _run_inproc_all(specs, map_path, args, faults, progress)
     else:
         records = _run_zenoh_all(specs, map_path, args, faults, progress)
     progress.done()
+    records = [record for robots in records for record in robots]  # episode, then robot
     limits = Limits.for_params(params, min(s.max_range for s in description.sensors))
-    episodes = [_episode(record, world_map, limits) for record in records]
+    episodes = [_episode(record, world_map, limits, params.follow) for record in records]
     summary = summarize([metrics for _, metrics in episodes])
-    print(format_table(episodes, summary))
+    summary["robots_per_episode"] = args.robots
+    print(format_table(episodes, summary, args.robots > 1))
     report = {"map": str(args.map), "transport": args.transport, "duration": args.duration,
+              "follow": params.follow, "robots": args.robots,
               "episodes": [row for row, _ in episodes], "summary": summary}
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
@@ -122,18 +142,21 @@ def run(args) -> int:
     return 0
 
 
-def _episode(record: EpisodeRecord, world_map, limits: Limits):
+def _episode(record: EpisodeRecord, world_map, limits: Limits, follow: str = "any"):
     t, xy, tracked = as_arrays(record)
-    metrics = episode_metrics(Trajectory(t, xy, tracked), world_map, limits,
+    metrics = episode_metrics(Trajectory(t, xy, tracked, headings(record)), world_map, limits,
                               collisions=record.collisions,
                               tracking_losses=record.tracking_losses,
-                              found_wall_at=record.found_wall_at)
+                              found_wall_at=record.found_wall_at, follow=follow)
     row = {"seed": record.spec.seed, "start": start_pose(record), "success": metrics.success,
            "collisions": metrics.collisions, "found_wall_at": metrics.found_wall_at,
            "wall": metrics.wall, "time_in_band": metrics.time_in_band,
            "time_in_limits": metrics.time_in_limits, "mean_abs_error": metrics.mean_abs_error,
            "tracking_losses": metrics.tracking_losses, "laps": metrics.laps,
-           "distance_travelled": metrics.distance_travelled}
+           "distance_travelled": metrics.distance_travelled, "robot": record.robot,
+           "wall_kind": metrics.wall_kind, "wall_side": metrics.wall_side,
+           "on_obstacle": metrics.on_obstacle, "settled_at": metrics.settled_at,
+           "as_asked": metrics.as_asked}
     return row, metrics
 
 
@@ -141,20 +164,21 @@ def _episode(record: EpisodeRecord, world_map, limits: Limits):
 _worker_state: dict = {}
 
 
-def _init_worker(map_path: str, description_path, params_path, faults: list[str]) -> None:
+def _init_worker(map_path: str, description_path, params_path, faults: list[str],
+                 follow: str | None = None) -> None:
     _worker_state.update(world_map=load_map(map_path),
                          description=load_description(description_path),
-                         params=load_params(params_path),
+                         params=with_follow(load_params(params_path), follow),
                          faults=[parse_fault(f) for f in faults])
 
 
-def _run_one_inproc(spec: EpisodeSpec) -> EpisodeRecord:
+def _run_one_inproc(spec: EpisodeSpec) -> list[EpisodeRecord]:
     s = _worker_state
-    return run_inproc(spec, s["world_map"], s["description"], s["params"], s["faults"])
+    return run_inproc_robots(spec, s["world_map"], s["description"], s["params"], s["faults"])
 
 
-def _run_inproc_all(specs, map_path, args, faults, progress) -> list[EpisodeRecord]:
-    init = (str(map_path), args.description, args.params, faults)
+def _run_inproc_all(specs, map_path, args, faults, progress) -> list[list[EpisodeRecord]]:
+    init = (str(map_path), args.description, args.params, faults, args.follow)
     if args.jobs == 1:
         _init_worker(*init)
         records = []
@@ -165,18 +189,18 @@ def _run_inproc_all(specs, map_path, args, faults, progress) -> list[EpisodeReco
     context = multiprocessing.get_context("spawn")  # never fork (Zenoh, threads)
     records = [None] * len(specs)
     with context.Pool(args.jobs, initializer=_init_worker, initargs=init) as pool:
-        for record in pool.imap_unordered(_run_one_inproc, specs):
-            records[record.spec.index] = record
+        for robots in pool.imap_unordered(_run_one_inproc, specs):
+            records[robots[0].spec.index] = robots
             progress.step()
     return records
 
 
-def _run_zenoh_all(specs, map_path, args, faults, progress) -> list[EpisodeRecord]:
+def _run_zenoh_all(specs, map_path, args, faults, progress) -> list[list[EpisodeRecord]]:
     log_dir = Path(args.log_dir or tempfile.mkdtemp(prefix="wallsim-eval-"))
     log_dir.mkdir(parents=True, exist_ok=True)
     description = Path(args.description) if args.description else None
     params = Path(args.params) if args.params else None
-    records: list[EpisodeRecord | None] = [None] * len(specs)
+    records: list[list[EpisodeRecord] | None] = [None] * len(specs)
     errors: list[BaseException] = []
     lock = threading.Lock()
     pending = list(reversed(specs))
@@ -191,8 +215,8 @@ def _run_zenoh_all(specs, map_path, args, faults, progress) -> list[EpisodeRecor
                     if not pending or errors:
                         return
                     spec = pending.pop()
-                record = run_zenoh(spec, server, log_dir / f"robot{spec.index}.log",
-                                   description, params)
+                record = run_zenoh_robots(spec, server, log_dir / f"robot{spec.index}.log",
+                                          description, params, args.follow)
                 with lock:
                     records[spec.index] = record
                 progress.step()
@@ -249,13 +273,15 @@ def _fmt(value, spec: str = ".2f", scale: float = 1.0, unit: str = "") -> str:
     return f"{value * scale:{spec}}{unit}"
 
 
-def format_table(episodes, summary: dict) -> str:
-    head = (f"{'seed':>5} {'ok':>3} {'bumps':>5} {'found':>7} {'wall':>7} {'band':>7} "
+def format_table(episodes, summary: dict, robots: bool = False) -> str:
+    head = (f"{'seed':>5} {'robot':>7} " if robots else f"{'seed':>5} ") + (
+            f"{'ok':>3} {'bumps':>5} {'found':>7} {'wall':>7} {'band':>7} "
             f"{'limits':>7} {'err':>6} {'lost':>4} {'laps':>5} {'dist':>7}")
     lines = [head, "-" * len(head)]
     for row, _ in episodes:
+        who = f"{row['seed']:>5} {row['robot']:>7}" if robots else f"{row['seed']:>5}"
         lines.append(
-            f"{row['seed']:>5} {'yes' if row['success'] else 'NO':>3} {row['collisions']:>5} "
+            f"{who} {'yes' if row['success'] else 'NO':>3} {row['collisions']:>5} "
             f"{_fmt(row['found_wall_at'], '.1f', unit='s'):>7} {row['wall'] or '-':>7} "
             f"{_fmt(row['time_in_band'], '.1f', 100, '%'):>7} "
             f"{_fmt(row['time_in_limits'], '.1f', 100, '%'):>7} "
@@ -272,6 +298,18 @@ def format_table(episodes, summary: dict) -> str:
         f"error {_fmt(s['median_mean_abs_error'], '.2f', unit=' m')}, "
         f"laps {_fmt(s['median_laps'], '.1f')}, "
         f"distance {_fmt(s['median_distance_travelled'], '.0f', unit=' m')}")
+    extra = []
+    if robots:
+        extra.append(f"{s['robots_per_episode']} robots an episode: every robot counted")
+    if s.get("on_obstacle"):
+        extra.append(f"{s['on_obstacle']} following an obstacle")
+    if s.get("as_asked_rate") is not None:
+        extra.append(f"followed the wall asked for {_fmt(s['as_asked_rate'], '.1f', 100, '%')}")
+    if s.get("median_settled_at") is not None:
+        extra.append(f"median settled at {_fmt(s['median_settled_at'], '.1f', unit=' s')}, "
+                     f"never settled {s['never_settled']}")
+    if extra:
+        lines.append("; ".join(extra))
     return "\n".join(lines)
 
 

@@ -10,7 +10,11 @@ and the controller's own counters, and this module turns them into numbers:
   band [minRange, maxRange] and within the limits [minLimit, maxLimit] (both ends included),
   and the mean absolute error from the band's middle;
 * how far it went round it (laps: net angle swept about the wall's centroid / 2 pi), how far
-  it travelled, and whether the episode succeeded.
+  it travelled, and whether the episode succeeded;
+* beyond the paper: whether that wall is ``outer`` (it encloses the robot) or ``inner`` (the
+  robot goes round it), on the robot's ``left`` or ``right``, an obstacle (a wall named
+  ``obstacle...``: following one is a failure, the paper's "stuck at some obstacle"), and
+  when the robot settled on it (``settled_at``).
 
 Distances are from the robot's centre (its true position) to the nearest point of the wall's
 segments, not the sonar readings the controller acts on. Time fractions are fractions of
@@ -25,11 +29,15 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+import shapely
 
 from robot.controller import ControllerParams, Thresholds
 from server.geometry import point_segment_distances
 
 CHUNK_ELEMENTS = 1 << 20  # points x segments per distance block (a few 8 MB arrays)
+OBSTACLE_PREFIX = "obstacle"  # walls named obstacle... are obstacles: never the one to follow
+SETTLE_WINDOW = 60.0  # s: settled means within the limits from then on (95 %), this long at least
+FOLLOW_CHOICES = ("any", "outer", "inner", "left", "right")
 
 
 @dataclass(frozen=True)
@@ -76,6 +84,7 @@ class Trajectory:
     t: np.ndarray  # (K,) simulated seconds from the episode's start, non-decreasing
     xy: np.ndarray  # (K, 2) true positions in the map frame
     tracked: np.ndarray | None = None  # (K,) bool: the controller was following a wall
+    heading: np.ndarray | None = None  # (K,) true headings (rad), for the wall's side
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t, dtype=np.float64).reshape(-1)
@@ -93,6 +102,11 @@ class Trajectory:
             if tracked.shape != t.shape:
                 raise ValueError(f"tracked: expected {len(t)} flags, got {tracked.size}")
             object.__setattr__(self, "tracked", tracked)
+        if self.heading is not None:
+            heading = np.asarray(self.heading, dtype=np.float64).reshape(-1)
+            if heading.shape != t.shape:
+                raise ValueError(f"heading: expected {len(t)} angles, got {heading.size}")
+            object.__setattr__(self, "heading", heading)
 
 
 @dataclass(frozen=True)
@@ -106,7 +120,12 @@ class EpisodeMetrics:
     laps: float  # |net angle swept about the followed wall's centroid| / 2 pi, after found
     distance_travelled: float  # m, over the whole trajectory
     collisions: int  # passed through
-    success: bool  # found a wall, no collisions, time_in_limits >= the threshold
+    success: bool  # found a wall (not an obstacle), no collisions, time_in_limits >= threshold
+    wall_kind: str | None = None  # "outer": the followed wall encloses the robot; "inner"
+    wall_side: str | None = None  # "left" / "right": where the wall was, most of the time
+    on_obstacle: bool = False  # the followed wall is an obstacle
+    settled_at: float | None = None  # s: from then on within the limits of the wall (95 %)
+    as_asked: bool | None = None  # the wall is the kind asked for (None: any wall would do)
 
 
 # --- geometry ----------------------------------------------------------------------------
@@ -174,6 +193,87 @@ def wall_centroid(world_map, wall: int) -> tuple[float, float]:
     return float(cx), float(cy)
 
 
+def is_obstacle(name: str | None) -> bool:
+    return name is not None and name.startswith(OBSTACLE_PREFIX)
+
+
+def wall_regions(world_map) -> list:
+    """Each wall's enclosed area (shapely; empty for a wall that encloses nothing): the
+    faces its segments close, filled. Cached on the map."""
+    cached = getattr(world_map, "_wall_regions", None)
+    if cached is not None:
+        return cached
+    segments = np.asarray(world_map.segments, dtype=np.float64).reshape(-1, 4)
+    ids = np.asarray(world_map.wall_ids)
+    regions = []
+    for wall in range(len(world_map.wall_names)):
+        mine = segments[ids == wall]
+        lines = shapely.linestrings(mine.reshape(-1, 2, 2)) if len(mine) else []
+        faces = shapely.get_parts(shapely.polygonize(list(lines))) if len(mine) else []
+        filled = [shapely.Polygon(face.exterior) for face in faces]
+        regions.append(shapely.union_all(filled) if filled else shapely.Polygon())
+    object.__setattr__(world_map, "_wall_regions", regions)
+    return regions
+
+
+def wall_kind_of(world_map, wall: int, xy: np.ndarray) -> str:
+    """``outer`` if the wall encloses the robot in most of these samples, else ``inner``."""
+    region = wall_regions(world_map)[wall]
+    if region.is_empty or len(xy) == 0:
+        return "inner"
+    inside = shapely.contains_xy(region, xy[:, 0], xy[:, 1])
+    return "outer" if np.count_nonzero(inside) * 2 > len(xy) else "inner"
+
+
+def nearest_points(xy: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """(K, 2): the nearest point of these segments to each point."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    segments = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+    out = np.empty_like(xy)
+    best = np.full(len(xy), np.inf)
+    for x1, y1, x2, y2 in segments:
+        a, ab = np.array([x1, y1]), np.array([x2 - x1, y2 - y1])
+        length2 = float(ab @ ab)
+        u = np.clip(((xy - a) @ ab) / length2, 0.0, 1.0) if length2 > 0 else np.zeros(len(xy))
+        p = a + u[:, None] * ab
+        d = np.hypot(*(xy - p).T)
+        closer = d < best
+        best[closer], out[closer] = d[closer], p[closer]
+    return out
+
+
+def wall_side_of(world_map, wall: int, xy: np.ndarray, heading: np.ndarray) -> str | None:
+    """``left`` or ``right``: the side of the robot's heading the wall's nearest point was
+    on in most samples (None without samples)."""
+    if len(xy) == 0:
+        return None
+    mine = np.asarray(world_map.segments).reshape(-1, 4)[np.asarray(world_map.wall_ids) == wall]
+    to_wall = nearest_points(xy, mine) - xy
+    cross = np.cos(heading) * to_wall[:, 1] - np.sin(heading) * to_wall[:, 0]
+    return "left" if np.count_nonzero(cross > 0) * 2 > len(xy) else "right"
+
+
+def settle_time(t: np.ndarray, within: np.ndarray, threshold: float = 0.95,
+                window: float = SETTLE_WINDOW) -> float | None:
+    """The first time, among ``t``, from which the samples are within the limits at least
+    ``threshold`` of the time, and at that sample too, with ``window`` s left at least (or
+    half of what is left after the first sample, for short episodes); None if never."""
+    if len(t) == 0:
+        return None
+    within = np.asarray(within, dtype=bool)
+    left = np.cumsum(within[::-1])[::-1]
+    count = np.arange(len(t), 0, -1)
+    window = min(window, 0.5 * (t[-1] - t[0]))
+    ok = within & (left >= threshold * count) & (t <= t[-1] - window + 1e-9)
+    return float(t[np.argmax(ok)]) if ok.any() else None
+
+
+def as_asked(follow: str, kind: str | None, side: str | None) -> bool | None:
+    if follow == "any":
+        return None
+    return (kind if follow in ("outer", "inner") else side) == follow
+
+
 # --- one episode, many episodes ----------------------------------------------------------
 
 
@@ -186,6 +286,7 @@ def episode_metrics(
     tracking_losses: int,
     found_wall_at: float | None = None,
     success_threshold: float = 0.95,
+    follow: str = "any",
 ) -> EpisodeMetrics:
     """The metrics of one episode.
 
@@ -200,7 +301,7 @@ def episode_metrics(
     found = found_wall_at
     if found is None and traj.tracked is not None and traj.tracked.any():
         found = float(t[np.argmax(traj.tracked)])
-    wall = band = within = error = None
+    wall = band = within = error = kind = side = settled = None
     laps = 0.0
     if found is not None:
         found = float(found)
@@ -215,11 +316,18 @@ def episode_metrics(
                 within = _fraction((d >= limits.min_limit) & (d <= limits.max_limit))
                 error = float(np.mean(np.abs(d - limits.target)))
                 laps = laps_about(xy[after], wall_centroid(world_map, index))
+                inside = (d >= limits.min_limit) & (d <= limits.max_limit)
+                settled = settle_time(t[after], inside, success_threshold)
+                kind = wall_kind_of(world_map, index, xy[after])
+                if traj.heading is not None:
+                    side = wall_side_of(world_map, index, xy[after], traj.heading[after])
+    obstacle = is_obstacle(wall)
     success = (
         found is not None
         and collisions == 0
         and within is not None
         and within >= success_threshold
+        and not obstacle
     )
     return EpisodeMetrics(
         found_wall_at=found,
@@ -232,6 +340,12 @@ def episode_metrics(
         distance_travelled=travelled,
         collisions=int(collisions),
         success=bool(success),
+        wall_kind=kind,
+        wall_side=side,
+        on_obstacle=obstacle,
+        settled_at=settled,
+        as_asked=as_asked(follow, kind, side) if wall is not None else
+        (None if follow == "any" else False),
     )
 
 
@@ -250,6 +364,7 @@ def summarize(episodes: Sequence[EpisodeMetrics]) -> dict:
         return float(np.median(values)) if values else None
 
     walls = Counter(e.wall for e in episodes if e.wall is not None)
+    asked = [e.as_asked for e in episodes if e.as_asked is not None]
     return {
         "episodes": count,
         "success_rate": sum(e.success for e in episodes) / count if count else None,
@@ -262,4 +377,10 @@ def summarize(episodes: Sequence[EpisodeMetrics]) -> dict:
         "median_laps": median("laps"),
         "median_distance_travelled": median("distance_travelled"),
         "walls": dict(sorted(walls.items())),
+        "wall_kinds": dict(sorted(Counter(e.wall_kind for e in episodes
+                                          if e.wall_kind is not None).items())),
+        "on_obstacle": sum(e.on_obstacle for e in episodes),
+        "median_settled_at": median("settled_at"),
+        "never_settled": sum(e.settled_at is None for e in episodes),
+        "as_asked_rate": sum(asked) / len(asked) if asked else None,
     }

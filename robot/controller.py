@@ -5,7 +5,8 @@ abstains; the arbiter takes the proposal of the highest layer that spoke, so a h
 subsumes every layer below it. A proposal may also change the controller's state (start
 tracking a sonar, or give the wall up); that state is explicit in ``ControllerState``.
 
-Layers, highest priority first:
+Layers, highest priority first (robot/beyond.py adds the layers beyond the paper, each off
+unless its parameter switches it on: ``ALL_LAYERS`` there is the whole stack):
     guard       -- beyond the paper, off by default: the untracked sonar too close: turn away;
     too_close (a), close (b), band (c), far (d)
         -- following: only the tracked sonar's reading matters;
@@ -34,10 +35,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from enum import StrEnum
 from pathlib import Path
+from typing import Literal
 
 import msgspec
 
@@ -74,6 +76,21 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     lost_after: float = 12.0      # s too far / out of range before the wall is given up
     # Beyond the paper (off by default): the untracked sonar may still veto a collision
     guard: bool = False
+    # Beyond the paper, each layer off by default (robot/beyond.py; robot/README.md)
+    avoid: bool = False           # obstacles ahead: go round them, back to the wall
+    avoid_distance: float = 1.0   # m: a front return nearer than this is in the way
+    check_sensors: bool = False   # a silent or stuck sonar is dead: follow with another
+    dead_after: float = 1.0       # s without a reading: silent
+    stuck_turn: float = 0.5       # rad turned with the same reading: stuck
+    filter: bool = False          # the median of each sonar's last three readings
+    follow: Literal["any", "outer", "inner", "left", "right"] = "any"
+    classify_turn: float = 2.5    # rad turned round a wall before it counts as outer/inner
+    cross_distance: float = 8.0   # m driven straight at most, away from a wall left behind
+    corner: bool = False          # a tight swing round a corner of a small wall
+    corner_linear: float = 0.4    # m/s, and ...
+    corner_angular_tight: float = 0.5  # rad/s: the corner layer's swing (a 0.8 m circle)
+    corner_window: float = 12.0   # s after the wall was last within maxLimit
+    approach: bool = False        # drive to a wall seen far off instead of turning on the spot
     # The paper's thresholds, as fractions of the tracked sonar's max range R (R/8, R/4,
     # R/2, 7R/8): the one source of these numbers. ``Thresholds`` holds them in metres, under
     # the paper's names (minLimit, minRange, maxRange, maxLimit).
@@ -111,6 +128,9 @@ class Thresholds:
         return Zone.TOO_FAR
 
 
+FRONT_ANGLE = 0.35  # rad: a sonar mounted within this of the heading looks ahead
+
+
 @dataclass(frozen=True)
 class Sonar:
     """What the controller needs to know of a sonar: its side and its max range."""
@@ -118,10 +138,16 @@ class Sonar:
     name: str
     side: int  # +1 looks left (turning towards it is counter-clockwise), -1 looks right
     max_range: float
+    angle: float = field(default=math.nan, compare=False)  # mount theta, if known
 
     @classmethod
     def from_mount(cls, name: str, mount_theta: float, max_range: float) -> Sonar:
-        return cls(name, 1 if mount_theta >= 0 else -1, max_range)
+        return cls(name, 1 if mount_theta >= 0 else -1, max_range, mount_theta)
+
+    @property
+    def front(self) -> bool:
+        """Looks ahead rather than to a side (beyond the paper: never the tracked one)."""
+        return abs(self.angle) < FRONT_ANGLE
 
 
 @dataclass(frozen=True)
@@ -142,6 +168,20 @@ class ControllerState:
     astray_since: float | None = None  # since when the reading is too_far or out_of_range
     wall_found_at: float | None = None  # the first time a wall was found (kept after losses)
     tracking_losses: int = 0
+    # beyond the paper (robot/beyond.py)
+    heading: float = 0.0         # rad: the commanded angular velocity, integrated
+    odometer: float = 0.0        # m: the commanded linear velocity, integrated
+    x: float = 0.0               # m: the commanded motion, integrated (dead reckoning)
+    y: float = 0.0
+    path_sum: tuple[float, float, float] = (0.0, 0.0, 0.0)  # sum of x ds, y ds, ds since found
+    turned: float = 0.0          # rad turned towards the tracked wall since it was found
+    wall_kind: str | None = None  # outer / inner, once ``turned`` says so
+    task: str | None = None      # a manoeuvre of a layer beyond the paper, in progress
+    task_heading: float = 0.0    # the heading and the odometer where it began
+    task_odometer: float = 0.0
+    task_side: int = 0           # its turn: +1 counter-clockwise, -1 clockwise
+    task_target: float = 0.0     # a heading it turns to
+    seen_at: float | None = None  # when the tracked reading was last within maxLimit
 
 
 def zone_of(state: ControllerState, readings: Mapping[str, float | None],
@@ -163,6 +203,8 @@ class Percept:
     state: ControllerState
     sonars: Mapping[str, Sonar]
     thresholds: Mapping[str, Thresholds]
+    monitor: object | None = None  # beyond the paper: robot/senses.py SonarMonitor
+    trackable: tuple[str, ...] | None = None  # the sonars FoundWall may take (None: all)
 
     @cached_property  # every layer asks; the state does not change while they do
     def tracked_zone(self) -> Zone | None:
@@ -179,15 +221,23 @@ class Proposal:
     command: Command
     track: str | None = None    # start following this sonar
     give_up: bool = False       # stop following: search again
+    task: str | None = None     # beyond the paper: start ("name") or end ("") a manoeuvre
+    target: float | None = None  # ... and the heading it turns to
 
 
 class Behaviour:
     """A layer: ``propose`` returns a Proposal or None (abstain)."""
 
     name = "behaviour"
+    beyond = False  # a layer beyond the paper
 
     def __init__(self, params: ControllerParams):
         self.params = params
+
+    @classmethod
+    def enabled(cls, params: ControllerParams) -> bool:
+        """Whether these parameters switch the layer on (the paper's layers always are)."""
+        return True
 
     def propose(self, percept: Percept) -> Proposal | None:
         raise NotImplementedError
@@ -228,7 +278,7 @@ class Guard(Behaviour):
         if not self.params.guard or state.mode is not Mode.FOLLOWING:
             return None
         for name, sonar in percept.sonars.items():
-            if name == state.tracked:
+            if name == state.tracked or sonar.front:  # a sonar ahead is avoid's (beyond.py)
                 continue
             if percept.thresholds[name].zone(percept.readings.get(name)) is Zone.TOO_CLOSE:
                 return Proposal(self.name, Command(0.0, -sonar.side * self.params.angular))
@@ -324,8 +374,10 @@ class FoundWall(Behaviour):
     def propose(self, percept: Percept) -> Proposal | None:
         if percept.state.mode is not Mode.SEARCHING:
             return None
+        allowed = percept.trackable
         hits = [(reading, name) for name, sonar in percept.sonars.items()
-                if returns_something(reading := percept.readings.get(name), sonar)]
+                if (allowed is None or name in allowed)
+                and returns_something(reading := percept.readings.get(name), sonar)]
         if not hits:
             return None
         _, name = min(hits)
@@ -360,25 +412,68 @@ def arbitrate(proposals: Sequence[Proposal | None]) -> Proposal:
 
 
 class WallFollower:
-    """The controller: ``step(time, readings) -> Command``; ``state`` can be read out."""
+    """The controller: ``step(time, readings) -> Command``; ``state`` can be read out.
+
+    ``layers`` defaults to every layer (robot/beyond.py ``ALL_LAYERS``); a layer beyond the
+    paper whose parameter is off is left out, so the paper's defaults run the paper's layers.
+    """
 
     def __init__(self, sonars: Sequence[Sonar], params: ControllerParams | None = None,
-                 layers: Sequence[type[Behaviour]] = LAYERS):
+                 layers: Sequence[type[Behaviour]] | None = None):
         if not sonars:
             raise ValueError("the wall follower needs at least one sonar")
         self.params = params or ControllerParams()
         self.sonars = {s.name: s for s in sonars}
         self.thresholds = {s.name: Thresholds.for_range(s.max_range, self.params) for s in sonars}
+        if layers is None:
+            from robot.beyond import ALL_LAYERS  # the layers beyond the paper build on these
+            layers = [layer for layer in ALL_LAYERS if layer.enabled(self.params)]
         self.layers = [layer(self.params) for layer in layers]
-        self.state = ControllerState()
+        self.extended = any(getattr(layer, "beyond", False) for layer in self.layers)
+        self.trackable = self._trackable()
+        self.reset()
+
+    def _trackable(self) -> tuple[str, ...] | None:
+        """The sonars a wall may be tracked with: the paper's robot takes any; beyond the
+        paper, never one that looks ahead (``avoid`` uses those), and only the side asked."""
+        p = self.params
+        if not self.extended:
+            return None
+        names = [s.name for s in self.sonars.values()
+                 if not (p.avoid and s.front)
+                 and (p.follow not in ("left", "right") or s.side == (1 if p.follow == "left"
+                                                                      else -1))]
+        return tuple(names)
 
     def reset(self) -> None:
         self.state = ControllerState()
+        self.monitor = None
+        if self.extended:
+            from robot.senses import SonarMonitor
+
+            p = self.params
+            self.monitor = SonarMonitor(self.sonars, p.dead_after if p.check_sensors
+                                        else math.inf, p.stuck_turn if p.check_sensors
+                                        else math.inf, p.filter)
 
     def step(self, time: float, readings: Mapping[str, float | None]) -> Command:
         state = self.state
         dt = 0.0 if state.time is None else max(0.0, time - state.time)
-        percept = Percept(time, dt, readings, state, self.sonars, self.thresholds)
+        if self.monitor is not None:  # beyond the paper: odometry and the sonars' health
+            step = state.linear * dt
+            middle = state.heading + state.angular * dt / 2
+            state.x += step * math.cos(middle)
+            state.y += step * math.sin(middle)
+            state.heading += state.angular * dt
+            state.odometer += abs(step)
+            if state.mode is Mode.FOLLOWING:
+                sx, sy, total = state.path_sum
+                state.path_sum = (sx + state.x * abs(step), sy + state.y * abs(step),
+                                  total + abs(step))
+            self.monitor.update(time, state.heading, readings)
+            readings = self.monitor.view(readings)
+        percept = Percept(time, dt, readings, state, self.sonars, self.thresholds,
+                          self.monitor, self.trackable)
         winner = arbitrate([layer.propose(percept) for layer in self.layers])
         self._apply(winner, percept)
         return winner.command
@@ -387,6 +482,7 @@ class WallFollower:
         state = self.state
         if winner.track is not None:
             state.mode, state.tracked = Mode.FOLLOWING, winner.track
+            state.turned, state.wall_kind, state.path_sum = 0.0, None, (0.0, 0.0, 0.0)
             if state.wall_found_at is None:
                 state.wall_found_at = percept.time
         elif winner.give_up:
@@ -402,9 +498,26 @@ class WallFollower:
         state.behaviour = winner.behaviour
         state.linear, state.angular = winner.command.linear, winner.command.angular
         state.time = percept.time
+        if winner.task is not None:  # a manoeuvre starts ("name") or ends ("")
+            state.task = winner.task or None
+            state.task_heading, state.task_odometer = state.heading, state.odometer
+            state.task_side = int(math.copysign(1, winner.command.angular)) \
+                if winner.command.angular else 0
+            if winner.target is not None:
+                state.task_target = winner.target
+        if self.extended and state.mode is Mode.FOLLOWING:
+            sonar = self.sonars[state.tracked]
+            state.turned += state.angular * percept.dt * sonar.side
+            if zone in (Zone.TOO_CLOSE, Zone.CLOSE, Zone.BAND, Zone.FAR):
+                state.seen_at = percept.time
 
 
 RENAMED = ("min_limit", "min_range", "max_range", "max_limit")  # before: fractions of R
+
+
+def with_follow(params: ControllerParams, follow: str | None) -> ControllerParams:
+    """The parameters with ``follow`` replaced (None: unchanged), e.g. from --follow."""
+    return params if follow is None else msgspec.structs.replace(params, follow=follow)
 
 
 def load_params(path: str | Path | None = None) -> ControllerParams:
@@ -439,5 +552,5 @@ def sonars_of(description) -> list[Sonar]:
 
 
 __all__ = ["WallFollower", "ControllerParams", "ControllerState", "Command", "Sonar", "Zone",
-           "Mode", "Thresholds", "load_params", "sonars_of", "arbitrate",
+           "Mode", "Thresholds", "load_params", "with_follow", "sonars_of", "arbitrate",
            "LAYERS"]

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from common.messages import Pose, Region, RobotDescription, SensorDescription
-from server.faults import Fault
+from server.faults import Fault, ReadingFaults
 from server import kernels
 from server.geometry import point_segment_distance
 
@@ -106,6 +106,7 @@ class World:
         self.cmd_timeout = cmd_timeout
         self.seed = seed
         self.faults = list(faults)
+        self.reading_faults = ReadingFaults(self.faults, seed)  # faults and range noise
         self._segments = np.ascontiguousarray(world_map.segments, dtype=float).reshape(-1, 4)
         self._bounds = np.array(world_map.bounds, dtype=float)
         self.reset(seed)
@@ -116,6 +117,7 @@ class World:
         if seed is not None:
             self.seed = seed
         self._rng = np.random.default_rng(self.seed)
+        self.reading_faults.reset(self.seed)
         self._ticks = 0
         self._pending = 0.0  # dt not yet worth a whole tick
         self._ids: list[str] = []
@@ -233,8 +235,14 @@ class World:
         self._rebuild_sensor_tables()
         return placement
 
+    def set_faults(self, robot_id: str, faults: list[Fault]) -> None:
+        """Replace a robot's run-time faults (``P/robots/<id>/faults``); [] clears them."""
+        self._row(robot_id)
+        self.reading_faults.set(robot_id, faults)
+
     def remove(self, robot_id: str) -> None:
         row = self._row(robot_id)
+        self.reading_faults.forget(robot_id)
         keep = np.arange(len(self._ids)) != row
         del self._ids[row], self._descriptions[row], self._noise_rngs[row]
         self._index = {rid: i for i, rid in enumerate(self._ids)}
@@ -399,6 +407,7 @@ class World:
         self._s_noise = np.array([s.noise_std for _, s in sensors], float)
         self._s_period = np.array([1.0 / s.rate for _, s in sensors], float)
         self._s_silent_at = np.array([self._silent_at(row, s.name) for row, s in sensors], float)
+        self.reading_faults.watch(self._s_list)
         # schedule and sequence survive a rebuild; a new sensor reads on the next tick, then
         # every period after that
         first = self.sim_time + self.tick_dt
@@ -435,6 +444,11 @@ class World:
         kernels.finish_readings(values, sensor_ids, self._s_min, self._s_max, self._s_seq,
                                 self._s_next, self._s_period, self._s_silent_at, now, _EPS,
                                 advance, seqs, speaks)
+        if advance and self.reading_faults.active:  # server/faults.py: faults, range noise
+            self.reading_faults.apply(now, ((j, self._s_key[s][0], self._s_list[s],
+                                             self._spawn_time[self._s_robot[s]])
+                                            for j, s in enumerate(sensor_ids.tolist())),
+                                      values, speaks)
         return [SonarReading(self._s_key[s][0], self._s_list[s], seq, now, value)
                 for s, seq, value, speaking in zip(sensor_ids.tolist(), seqs.tolist(),
                                                    values.tolist(), speaks.tolist())

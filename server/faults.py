@@ -1,19 +1,42 @@
-"""Sensor faults to inject: ``ROBOT:SENSOR:silent@T`` (the paper's failing sonar).
+"""What can go wrong with a reading: injected sensor faults and the descriptions' range noise.
 
-A silent sensor stops publishing T simulated seconds after its robot was spawned. ROBOT may
-be ``*`` (every robot). More fault kinds (noise bursts, stuck readings) fit the same form.
+Faults (``--fault ROBOT:SENSOR:KIND@T[:ARG]``, and at run time ``P/robots/<id>/faults``)
+start T simulated seconds after their robot was spawned. ROBOT may be ``*`` (every robot):
+
+    silent@T         the sensor stops publishing (the paper's failing sonar)
+    stuck@T          from T on it repeats the value it read at T
+    noisy@T:STD      Gaussian noise of STD metres on every finite reading
+    dropout@T:P      each reading is lost (not published) with probability P
+
+Range noise of a sensor's description (``SensorDescription``), on from the start:
+``noise_std`` (Gaussian, constant; applied by the engine itself), ``noise_proportional``
+(Gaussian, a fraction of the range), ``dropout_probability`` (no echo: +inf) and
+``outlier_probability`` (a spurious echo anywhere in [min_range, max_range]).
+
+``corrupt`` is the pure part: one reading in, one reading out. ``ReadingFaults`` holds the
+faults, each sensor's held value and its seeded generator, and applies ``corrupt`` to the
+readings the engine produced (one hook in ``World._sense``). Everything random is drawn
+from a generator seeded by the world's seed, the robot id and the sensor name, so a run
+is deterministic and a robot's draws do not depend on the other robots.
 """
 
 from __future__ import annotations
 
 import math
 import re
+import zlib
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+
+import numpy as np
 
 from common.errors import WallsimError
 
-KINDS = ("silent",)
-_FORM = re.compile(r"^(?P<robot>[^:]+):(?P<sensor>[^:]+):(?P<kind>[a-z_]+)@(?P<at>[^@]+)$")
+KINDS = ("silent", "stuck", "noisy", "dropout")
+NEEDS_ARG = {"noisy": "STD (metres, >= 0)", "dropout": "P (a probability, 0..1)"}
+_FORM = re.compile(r"^(?P<robot>[^:]+):(?P<sensor>[^:]+):(?P<kind>[a-z_]+)@(?P<at>[^@:]+)"
+                   r"(?::(?P<arg>[^:@]+))?$")
+FORM = "ROBOT:SENSOR:KIND@T[:ARG]"
 
 
 @dataclass(frozen=True)
@@ -22,23 +45,175 @@ class Fault:
     sensor: str
     kind: str
     after: float  # simulated seconds after the robot's spawn
+    arg: float | None = None  # noisy: the std in metres; dropout: the probability
 
     def applies_to(self, robot_id: str, sensor: str) -> bool:
         return self.robot in ("*", robot_id) and self.sensor == sensor
+
+    @property
+    def text(self) -> str:
+        arg = "" if self.arg is None else f":{self.arg:g}"
+        return f"{self.robot}:{self.sensor}:{self.kind}@{self.after:g}{arg}"
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        return math.nan
+
+
+def make_fault(robot: str, sensor: str, kind: str, after: float, arg: float | None = None,
+               source: str = "--fault") -> Fault:
+    """A checked Fault; WallsimError(source, ...) names what is wrong."""
+    if kind not in KINDS:
+        raise WallsimError(source, f"unknown fault kind {kind!r} (known: {', '.join(KINDS)})")
+    if not (isinstance(after, (int, float)) and math.isfinite(after) and after >= 0):
+        raise WallsimError(source, f"T must be a non-negative number of seconds, got {after!r}")
+    if kind in NEEDS_ARG:
+        if arg is None:
+            raise WallsimError(source, f"{kind} needs an argument: {kind}@T:{NEEDS_ARG[kind]}")
+        if not (math.isfinite(arg) and arg >= 0 and (kind != "dropout" or arg <= 1)):
+            raise WallsimError(source, f"{kind}: expected {NEEDS_ARG[kind]}, got {arg!r}")
+    elif arg is not None:
+        raise WallsimError(source, f"{kind} takes no argument, got {arg!r}")
+    if not sensor:
+        raise WallsimError(source, "SENSOR: expected a sensor name")
+    return Fault(robot, sensor, kind, float(after), None if arg is None else float(arg))
 
 
 def parse_fault(text: str) -> Fault:
     match = _FORM.match(text)
     if not match:
-        raise WallsimError("--fault", f"expected ROBOT:SENSOR:silent@T, got {text!r}")
+        raise WallsimError("--fault", f"expected {FORM} (e.g. *:left:silent@30, "
+                           f"*:left:dropout@10:0.3), got {text!r}")
     if match["kind"] not in KINDS:
         raise WallsimError("--fault", f"unknown fault kind {match['kind']!r} (known: "
                            f"{', '.join(KINDS)})")
-    try:
-        after = float(match["at"])
-    except ValueError:
-        after = math.nan
+    after = _number(match["at"])
     if not math.isfinite(after) or after < 0:
         raise WallsimError("--fault", f"T must be a non-negative number of seconds, got "
                            f"{match['at']!r}")
-    return Fault(match["robot"], match["sensor"], match["kind"], after)
+    arg = None if match["arg"] is None else _number(match["arg"])
+    return make_fault(match["robot"], match["sensor"], match["kind"], after, arg)
+
+
+# --------------------------------------------------------------------------- one reading
+def corrupt(value: float, speaks: bool, kind: str | None, arg: float | None, held: float,
+            noise: tuple[float, float, float], min_range: float, max_range: float,
+            rng: np.random.Generator | None) -> tuple[float, bool]:
+    """One reading through the description's noise, then through a fault (``kind`` None:
+    none active). ``held`` is the value a ``stuck`` sensor repeats;
+    ``noise`` is (proportional std, dropout probability, outlier probability). Returns
+    the value (REP-117: +inf no return, -inf too close) and whether it is published."""
+    proportional, dropout, outlier = noise
+    if rng is not None:
+        if proportional > 0 and math.isfinite(value):
+            value = value + rng.normal(0.0, proportional * value)
+        if dropout > 0 and rng.random() < dropout:
+            value = math.inf
+        if outlier > 0 and rng.random() < outlier:
+            value = float(rng.uniform(min_range, max_range))
+    if kind == "silent":
+        speaks = False
+    elif kind == "stuck":
+        value = held
+    elif kind == "noisy" and math.isfinite(value) and arg and rng is not None:
+        value = value + rng.normal(0.0, arg)
+    elif kind == "dropout" and rng is not None and rng.random() < (arg or 0.0):
+        speaks = False
+    if value > max_range:
+        value = math.inf
+    elif value < min_range:
+        value = -math.inf
+    return value, speaks
+
+
+# --------------------------------------------------------------------------- the engine's side
+class ReadingFaults:
+    """The faults of a world and the state they need, applied to the engine's readings."""
+
+    def __init__(self, faults: Iterable[Fault] = (), seed: int = 0):
+        self.faults = list(faults)       # from the command line: every robot they name
+        self.runtime: dict[str, list[Fault]] = {}  # set at run time, per robot id
+        self.reset(seed)
+        self.noisy_sensors = False
+
+    def reset(self, seed: int) -> None:
+        """A new world: fresh generators from ``seed``, no held values, no runtime faults."""
+        self.seed = int(seed)
+        self.runtime = {}
+        self._rngs: dict[tuple[str, str], np.random.Generator] = {}
+        self._held: dict[tuple[str, str], float] = {}  # stuck: the value read at T
+
+    def watch(self, sensors: Sequence) -> None:
+        """The world's sensors changed (spawn, remove): is any description noisy?"""
+        self.noisy_sensors = any(_noise_of(s) != (0.0, 0.0, 0.0) for s in sensors)
+
+    @property
+    def active(self) -> bool:
+        return bool(self.faults or self.runtime or self.noisy_sensors)
+
+    def set(self, robot_id: str, faults: list[Fault]) -> None:
+        """Replace the run-time faults of one robot (an empty list clears them)."""
+        if faults:
+            self.runtime[robot_id] = list(faults)
+        else:
+            self.runtime.pop(robot_id, None)
+        for key in [k for k in self._held if k[0] == robot_id]:
+            del self._held[key]
+
+    def of(self, robot_id: str) -> list[Fault]:
+        """The faults that apply to a robot: the command line's, then the run-time ones."""
+        return [f for f in self.faults if f.robot in ("*", robot_id)] + \
+            self.runtime.get(robot_id, [])
+
+    def forget(self, robot_id: str) -> None:
+        self.runtime.pop(robot_id, None)
+        for table in (self._rngs, self._held):
+            for key in [k for k in table if k[0] == robot_id]:
+                del table[key]
+
+    def _active_fault(self, robot_id: str, sensor: str, age: float) -> Fault | None:
+        """The fault in force ``age`` s after the spawn: the one that started last."""
+        found = None
+        for fault in self.faults + self.runtime.get(robot_id, []):
+            if fault.applies_to(robot_id, sensor) and fault.after <= age + 1e-9:
+                if found is None or fault.after >= found.after:
+                    found = fault
+        return found
+
+    def _rng(self, key: tuple[str, str]) -> np.random.Generator:
+        rng = self._rngs.get(key)
+        if rng is None:
+            words = [self.seed & 0xFFFFFFFF, self.seed >> 32, zlib.crc32(key[0].encode()),
+                     zlib.crc32(key[1].encode()), 0xFA17]
+            rng = self._rngs[key] = np.random.default_rng(words)
+        return rng
+
+    def apply(self, now: float, readings: Iterable[tuple[int, str, object, float]],
+              values: np.ndarray, speaks: np.ndarray) -> None:
+        """In place: ``readings`` gives, for the j-th due sensor, (j, robot id, its
+        SensorDescription, its robot's spawn time)."""
+        for j, robot_id, sensor, spawned in readings:
+            key = (robot_id, sensor.name)
+            fault = self._active_fault(robot_id, sensor.name, now - spawned)
+            noise = _noise_of(sensor)
+            if fault is None and noise == (0.0, 0.0, 0.0):
+                continue
+            kind = fault.kind if fault is not None else None
+            if kind != "stuck":
+                self._held.pop(key, None)
+            value, speak = corrupt(float(values[j]), bool(speaks[j]),
+                                   None if kind == "stuck" else kind,
+                                   fault.arg if fault is not None else None, math.inf, noise,
+                                   sensor.min_range, sensor.max_range, self._rng(key))
+            if kind == "stuck":  # the first reading under the fault is the one it repeats
+                value = self._held.setdefault(key, value)
+            values[j], speaks[j] = value, speak
+
+
+def _noise_of(sensor) -> tuple[float, float, float]:
+    return (float(getattr(sensor, "noise_proportional", 0.0)),
+            float(getattr(sensor, "dropout_probability", 0.0)),
+            float(getattr(sensor, "outlier_probability", 0.0)))

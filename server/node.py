@@ -303,9 +303,11 @@ def add_arguments(parser) -> None:
                         help="each sensor tick waits for every live robot's answer")
     parser.add_argument("--lockstep-timeout", type=float, default=1.0, metavar="S",
                         help="wall seconds a robot may take to answer (default %(default)s)")
-    parser.add_argument("--fault", action="append", default=[], metavar="ROBOT:SENSOR:silent@T",
-                        help="the sensor stops answering T simulated seconds after the "
-                        "robot's spawn (ROBOT may be '*'); repeatable")
+    parser.add_argument("--fault", action="append", default=[],
+                        metavar="ROBOT:SENSOR:KIND@T[:ARG]",
+                        help="a sensor fault from T simulated seconds after the robot's spawn "
+                        "(KIND silent, stuck, noisy@T:STD, dropout@T:P; ROBOT may be '*'); "
+                        "repeatable")
     add_zenoh_arguments(parser, default_mode="router", default_listen=[DEFAULT_ENDPOINT])
 
 

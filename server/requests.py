@@ -17,15 +17,19 @@ from common.errors import WallsimError
 from common.messages import (
     DeleteRequest,
     Error,
+    FaultsRequest,
     MapInfo,
     MoveRequest,
     ResetRequest,
+    RobotFaults,
+    SensorFault,
     Spawned,
     SpawnRequest,
     decode,
     encode,
 )
 from server.engine import PlacementError
+from server.faults import make_fault
 
 if TYPE_CHECKING:
     from server.node import ServerNode
@@ -58,6 +62,7 @@ class Requests:
         }
         self._descriptions = session.declare_queryable(keys.any_robot(p, "description"),
                                                        fifo(1024))
+        self._faults = session.declare_queryable(keys.any_robot(p, "faults"), fifo(256))
         self._map_reply = encode(MapInfo(world.map.name, tuple(world.map.bounds),
                                          [tuple(s) for s in world.map.segments.tolist()]))
 
@@ -70,6 +75,9 @@ class Requests:
         while (query := self._descriptions.try_recv()) is not None:
             with query:
                 self._on_description(query)
+        while (query := self._faults.try_recv()) is not None:
+            with query:
+                self._on_faults(query)
 
     # Replies go out on the queryable's own key, so that a wildcard query gets one distinct
     # reply per queryable; requests that change the world must name their key exactly.
@@ -86,6 +94,47 @@ class Requests:
             key = keys.description_key(self.prefix, robot_id)
             if asked.intersects(zenoh.KeyExpr(key)):
                 query.reply(key, encode(self.node.world.description(robot_id)))
+
+    def _on_faults(self, query: zenoh.Query) -> None:
+        """``P/robots/<id>/faults``: with ``faults``, replace the robot's run-time faults
+        (exact key only); without, reply with those in force (one reply per robot named)."""
+        asked = str(query.key_expr)
+        payload = query.payload
+        data = payload.to_bytes() if payload is not None else b""
+        try:
+            request = decode(data, FaultsRequest) if data else FaultsRequest()
+        except msgspec.DecodeError as exc:
+            self._refuse(query, "bad_query", f"{asked}: invalid payload: {exc}")
+            return
+        world = self.node.world
+        if request.faults is not None:
+            robot_id = keys.robot_id_of(asked, self.prefix)
+            if asked != keys.faults_key(self.prefix, robot_id or ""):
+                self._refuse(query, "bad_query", f"{asked}: name one robot's faults key "
+                             "exactly, without wildcards")
+                return
+            if robot_id not in world:
+                self._refuse(query, "faults", f"unknown robot id {robot_id!r}")
+                return
+            sensors = {sensor.name for sensor in world.description(robot_id).sensors}
+            try:
+                faults = [make_fault(robot_id, f.sensor, f.kind, f.at, f.arg, source=asked)
+                          for f in request.faults]
+                for fault in faults:
+                    if fault.sensor not in sensors:
+                        raise WallsimError(asked, f"{robot_id} has no sensor {fault.sensor!r}")
+            except WallsimError as exc:
+                self._refuse(query, "faults", str(exc))
+                return
+            world.set_faults(robot_id, faults)
+            log.info("faults of %s: %s", robot_id, ", ".join(f.text for f in faults) or "none")
+        pattern = zenoh.KeyExpr(asked)
+        for robot_id in world.robot_ids:
+            key = keys.faults_key(self.prefix, robot_id)
+            if pattern.intersects(zenoh.KeyExpr(key)):
+                faults = [SensorFault(f.sensor, f.kind, f.after, f.arg)
+                          for f in world.reading_faults.of(robot_id)]
+                query.reply(key, encode(RobotFaults(robot_id, faults)))
 
     def _on_reset(self, query: zenoh.Query, key: str) -> None:
         request = self._decode_query(query, key, ResetRequest, empty_ok=True)

@@ -295,6 +295,11 @@ def test_summarize_totals_medians_and_walls():
         "median_laps": 1.5,  # over all 4
         "median_distance_travelled": 25.0,
         "walls": {"arena": 1, "wall0": 2},
+        "wall_kinds": {},  # beyond the paper: none of these hand-made episodes says
+        "on_obstacle": 0,
+        "median_settled_at": None,
+        "never_settled": 4,
+        "as_asked_rate": None,
     }
 
 

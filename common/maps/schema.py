@@ -54,11 +54,13 @@ class ArcSpec(Struct, forbid_unknown_fields=True):
 
 
 class WallSpec(Struct, forbid_unknown_fields=True):
-    """One wall: exactly one of a closed polygon, an open polyline or an arc."""
+    """One wall: exactly one of a closed polygon, an open polyline or an arc; ``name``
+    optional (default ``wall{i}``), e.g. ``outer``, ``inner``, ``obstacle_box1``."""
 
     polygon: list[Point] | None = None
     polyline: list[Point] | None = None
     arc: ArcSpec | None = None
+    name: str | None = None
 
 
 class VectorMapSpec(Struct, forbid_unknown_fields=True):  # strict: a typo must not vanish

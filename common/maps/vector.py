@@ -23,10 +23,23 @@ def vector_map(path: Path, spec: VectorMapSpec) -> WorldMap:
     segments = np.vstack(pieces)
     # The arena is wall 0, walls[i] is wall i + 1: one wall per entry, in file order.
     ids = np.repeat(np.arange(len(pieces)), [len(p) for p in pieces])
-    names = ("arena",) + tuple(f"wall{i}" for i in range(len(spec.walls)))
+    names = ("arena",) + wall_names(path, spec.walls)
     return build_world_map(
         path, spec.name, bounds, segments, spec.spawn, spec.start_region, "arena", (ids, names)
     )
+
+
+def wall_names(path: Path, walls: list[WallSpec]) -> tuple[str, ...]:
+    """Each wall's ``name`` or ``wall{i}``: distinct, and never ``arena`` (wall 0)."""
+    names = tuple(w.name if w.name is not None else f"wall{i}" for i, w in enumerate(walls))
+    seen = {"arena"}
+    for i, name in enumerate(names):
+        if not name.strip():
+            raise WallsimError(path, f"walls[{i}].name: expected a non-empty string")
+        if name in seen:
+            raise WallsimError(path, f"walls[{i}].name: {name!r} is used twice (or is 'arena')")
+        seen.add(name)
+    return names
 
 
 def _arena_bounds(path: Path, arena: ArenaSpec) -> tuple[float, float, float, float]:

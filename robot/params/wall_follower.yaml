@@ -14,3 +14,19 @@ min_range_fraction: 0.25  # R/4
 max_range_fraction: 0.5   # R/2
 max_limit_fraction: 0.875 # 7R/8
 guard: false              # beyond the paper: let the untracked sonar stop a bump (true/false)
+# --- Beyond the paper: every layer off (robot/params/wall_follower_extended.yaml turns them
+# on; robot/README.md says what each does and what it costs)
+avoid: false              # go round an obstacle seen by a sonar that looks ahead
+avoid_distance: 1.0       # m: a return ahead nearer than this is in the way
+check_sensors: false      # a sonar silent or stuck is dead: follow with a healthy one
+dead_after: 1.0           # s without a reading: the sonar is silent
+stuck_turn: 0.5           # rad turned while a sonar repeats one value: it is stuck
+filter: false             # the median of each sonar's last three readings
+follow: any               # any (the paper: the first wall met), outer, inner, left, right
+classify_turn: 2.5        # rad turned round a wall before it is judged outer or inner
+cross_distance: 8.0       # m: at most this far across, leaving a wall of the wrong kind
+corner: false             # a tight swing round the corners of a small wall
+corner_linear: 0.4        # m/s, with ...
+corner_angular_tight: 0.5 # rad/s: the corner swing (a 0.8 m circle)
+corner_window: 12.0       # s: the corner swing, until this long after the wall was seen
+approach: false           # drive to a wall seen at range instead of turning on the spot

@@ -1,0 +1,283 @@
+"""Layers beyond the paper, each switched on by its own parameter (all off by default).
+
+They sit in the same subsumption stack as the paper's behaviours (robot/controller.py) and
+speak only in the situations the paper names as its limits; ``ALL_LAYERS`` is the whole
+stack, highest priority first. ``WallFollower`` leaves out a layer whose parameter is off,
+so the paper's defaults run exactly the paper's layers.
+
+    avoid     (``avoid``)          an obstacle ahead, seen by a sonar that looks ahead: turn
+                                   away from the wall side until the way is clear; the
+                                   paper's layers then follow the obstacle's side and come
+                                   back to the wall behind it
+    failover  (``check_sensors``)  the tracked sonar died (robot/senses.py): follow with a
+                                   healthy one, turning round first if it sees nothing
+    leave     (``follow``: outer / inner)  the wall turns the wrong way: turn away from it,
+                                   cross, and search for the other one
+    choose_side (``follow``: left / right)  searching, only the other side sees a wall:
+                                   turn on the spot until the side asked for has it
+    approach  (``approach``)       a wall too far, or lost at range: drive towards it
+    corner    (``corner``)         out of range just after the wall was near: a tight swing
+"""
+
+from __future__ import annotations
+
+import math
+
+from robot.controller import (
+    LAYERS,
+    Band,
+    Behaviour,
+    Close,
+    Command,
+    ControllerParams,
+    Far,
+    FoundWall,
+    Guard,
+    Lost,
+    Mode,
+    OutOfRange,
+    Percept,
+    Proposal,
+    Search,
+    TooClose,
+    TooFar,
+    Zone,
+    returns_something,
+)
+
+LEAVE_TURN, LEAVE_CROSS, TURN_ROUND = "leave_turn", "leave_cross", "turn_round"
+CROSS_CLEAR = 1.0  # m: crossing, walls seen before this far are the one left behind
+
+
+class Beyond(Behaviour):
+    beyond = True
+    switch = ""  # the parameter that switches the layer on
+
+    @classmethod
+    def enabled(cls, params: ControllerParams) -> bool:
+        return bool(getattr(params, cls.switch))
+
+
+def _nearest_return(percept: Percept, names) -> tuple[float, str] | None:
+    hits = [(reading, name) for name in names
+            if returns_something(reading := percept.readings.get(name), percept.sonars[name])]
+    return min(hits) if hits else None
+
+
+class Avoid(Beyond):
+    """Something ahead, nearer than ``avoid_distance``, on a sonar that looks ahead: turn
+    away from the wall being followed (searching: towards the side that sees farther),
+    slowing down as it comes nearer, until the way is clear."""
+
+    name, switch = "avoid", "avoid"
+
+    def propose(self, percept: Percept) -> Proposal | None:
+        fronts = [name for name, sonar in percept.sonars.items() if sonar.front]
+        nearest = _nearest_return(percept, fronts)
+        if nearest is None or nearest[0] >= self.params.avoid_distance:
+            return None
+        state, p = percept.state, self.params
+        if state.mode is Mode.FOLLOWING:
+            turn = -percept.towards_wall
+        else:
+            turn = state.task_side or _roomier_side(percept)
+        distance = max(0.0, nearest[0]) if math.isfinite(nearest[0]) else 0.0
+        slow = p.min_limit_fraction * percept.sonars[nearest[1]].max_range
+        scale = min(1.0, max(0.0, (distance - slow) / max(1e-9, p.avoid_distance - slow)))
+        return Proposal(self.name, Command(p.low_linear * scale, turn * p.angular))
+
+
+def _roomier_side(percept: Percept) -> int:
+    """+1 (left) or -1 (right): the side whose sonars see farther (left on a tie)."""
+    best = {}
+    for name, sonar in percept.sonars.items():
+        if sonar.front:
+            continue
+        reading = percept.readings.get(name)
+        far = math.inf if reading is None or not reading == reading else reading
+        best[sonar.side] = min(best.get(sonar.side, math.inf), far)
+    return -1 if best.get(-1, -math.inf) > best.get(1, -math.inf) else 1
+
+
+class Failover(Beyond):
+    """The tracked sonar is dead (silent or stuck). If a healthy side sonar has a wall
+    within maxLimit now, track it. Otherwise the wall is on the dead side: turn round on
+    the spot towards it, half a turn at least, until a healthy sonar has it, and follow
+    the same wall the other way round (a whole turn with nothing seen: search)."""
+
+    name, switch = "failover", "check_sensors"
+
+    def propose(self, percept: Percept) -> Proposal | None:
+        state, monitor = percept.state, percept.monitor
+        if state.mode is not Mode.FOLLOWING or monitor.healthy(state.tracked):
+            return None
+        healthy = [name for name in (percept.trackable or percept.sonars)
+                   if monitor.healthy(name) and not percept.sonars[name].front]
+        hits = sorted(_hits_within_limit(percept, healthy))
+        turning = state.task == TURN_ROUND and state.behaviour == self.name
+        turned = abs(state.heading - state.task_heading) if turning else 0.0
+        if hits and (not turning or turned >= math.pi - HALF_TURN_SLACK):
+            return Proposal(self.name, Command(0.0, 0.0), track=hits[0][1], task="")
+        if not turning:
+            dead = percept.sonars[state.tracked]
+            return Proposal(self.name, Command(0.0, dead.side * self.params.angular),
+                            task=TURN_ROUND)
+        if turned > 2 * math.pi:  # nothing all round: search
+            return Proposal(self.name, Command(self.params.search_start_linear, 0.0),
+                            give_up=True, task="")
+        return Proposal(self.name, Command(0.0, state.task_side * self.params.angular))
+
+
+HALF_TURN_SLACK = 0.3  # rad: turning round may stop this short of half a turn
+
+
+def _hits_within_limit(percept: Percept, names):
+    for name in names:
+        reading = percept.readings.get(name)
+        limit = percept.thresholds[name].max_limit
+        if returns_something(reading, percept.sonars[name]) and reading < limit:
+            yield reading, name
+
+
+class Leave(Beyond):
+    """``follow: outer`` or ``inner``. While following, the controller adds up its turning
+    towards the wall (``turned``, robot/controller.py): going round a wall turns towards it,
+    along a wall that encloses the robot away from it. Past ``classify_turn`` radians the
+    wall is inner or outer, and the wrong kind is left for the other one. Where to: the
+    middle of the path run along the wall so far (dead reckoning) lies inside the loop.
+    An outer wall is left towards it (the inner wall is in there), an inner one straight
+    away from it. Turn on the spot to that heading, drive straight until a side sonar has
+    a wall within maxRange (or ``cross_distance`` m), then search; the next wall is judged
+    afresh."""
+
+    name = "leave"
+
+    @classmethod
+    def enabled(cls, params: ControllerParams) -> bool:
+        return params.follow in ("outer", "inner")
+
+    def propose(self, percept: Percept) -> Proposal | None:
+        state, p = percept.state, self.params
+        if state.mode is Mode.FOLLOWING:
+            return self._judge(percept)
+        if state.task == LEAVE_TURN:
+            error = _wrap(state.task_target - state.heading)
+            if abs(error) > 0.05:
+                turn = math.copysign(min(p.angular, abs(error) / max(percept.dt, 0.1)), error)
+                return Proposal(self.name, Command(0.0, turn))
+            return Proposal(self.name, Command(p.fast_linear, 0.0), task=LEAVE_CROSS)
+        if state.task == LEAVE_CROSS:
+            sides = [n for n, sonar in percept.sonars.items() if not sonar.front]
+            gone = state.odometer - state.task_odometer
+            arrived = gone > CROSS_CLEAR and any(
+                reading <= percept.thresholds[name].max_range
+                for reading, name in _hits(percept, sides))
+            if gone < p.cross_distance and not arrived:
+                return Proposal(self.name, Command(p.fast_linear, 0.0))
+            return Proposal("search", Command(p.fast_linear, 0.0), task="")
+        return None
+
+    def _judge(self, percept: Percept) -> Proposal | None:
+        state, p = percept.state, self.params
+        if abs(state.turned) < p.classify_turn:
+            return None
+        kind = "inner" if state.turned > 0 else "outer"
+        state.wall_kind = kind
+        if kind == p.follow:
+            return None
+        sx, sy, total = state.path_sum
+        middle = math.atan2(sy / total - state.y, sx / total - state.x) if total > 0 \
+            else state.heading - percept.towards_wall * math.pi / 2
+        target = middle if kind == "outer" else middle + math.pi
+        return Proposal(self.name, Command(0.0, 0.0), give_up=True, task=LEAVE_TURN,
+                        target=state.heading + _wrap(target - state.heading))
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def _hits(percept: Percept, names):
+    for name in names:
+        reading = percept.readings.get(name)
+        if returns_something(reading, percept.sonars[name]):
+            yield reading, name
+
+
+class ChooseSide(Beyond):
+    """``follow: left`` or ``right``, searching: the side asked for sees nothing but the
+    other does: turn on the spot towards the other side's wall, which comes round to the
+    side asked for (FoundWall then tracks it: only that side's sonars are trackable)."""
+
+    name = "choose_side"
+
+    @classmethod
+    def enabled(cls, params: ControllerParams) -> bool:
+        return params.follow in ("left", "right")
+
+    def propose(self, percept: Percept) -> Proposal | None:
+        if percept.state.mode is not Mode.SEARCHING:
+            return None
+        others = [name for name, sonar in percept.sonars.items()
+                  if not sonar.front and name not in (percept.trackable or ())]
+        nearest = _nearest_return(percept, others)
+        if nearest is None:
+            return None
+        side = percept.sonars[nearest[1]].side
+        return Proposal(self.name, Command(0.0, side * self.params.angular))
+
+
+class Approach(Beyond):
+    """Open floor: the tracked wall is far (too far, or lost at range) and has not been
+    near lately. The paper stops and turns towards it (e), which swings a side sonar off a
+    far wall, then circles (f) without reaching it. Instead drive on, fast, turning gently
+    towards it as (d) does (straight on once it is out of range): a sonar turned forward
+    keeps seeing the wall as the robot closes in, until (d) and the band take over."""
+
+    name, switch = "approach", "approach"
+
+    def propose(self, percept: Percept) -> Proposal | None:
+        p = self.params
+        zone = percept.tracked_zone
+        if zone not in (Zone.TOO_FAR, Zone.OUT_OF_RANGE) or self._near(percept):
+            return None
+        turn = p.far_angular if p.far_angular is not None else p.angular
+        if zone is Zone.OUT_OF_RANGE:
+            turn = 0.0  # lost at range: the wall is still ahead and to that side
+        return Proposal(self.name, Command(p.fast_linear, turn * percept.towards_wall))
+
+    def _near(self, percept: Percept) -> bool:
+        return _near_lately(percept.state, percept.time, self.params)
+
+
+def _near_lately(state, now: float, p: ControllerParams) -> bool:
+    """The tracked wall was within maxLimit ``corner_window`` s ago at most: out of range
+    now, it turned a corner (else it was only ever seen at the edge of range)."""
+    return state.seen_at is not None and now - state.seen_at <= p.corner_window
+
+
+class Corner(Beyond):
+    """Out of range, and the wall was near lately (``_near_lately``): it turned away (a
+    corner, or a wall too small to be seen while going round it). Swing round on a circle
+    of ``corner_linear / corner_angular_tight`` metres, tight enough to bring the sonar back
+    to a 1 m wall; once the wall has not been near for the window, the paper's wide (f)."""
+
+    name, switch = "corner", "corner"
+
+    def propose(self, percept: Percept) -> Proposal | None:
+        p = self.params
+        if percept.tracked_zone is not Zone.OUT_OF_RANGE:
+            return None
+        if not _near_lately(percept.state, percept.time, p):
+            return None
+        return Proposal(self.name, Command(p.corner_linear,
+                                           p.corner_angular_tight * percept.towards_wall))
+
+
+ALL_LAYERS: tuple[type[Behaviour], ...] = (  # highest priority first
+    Guard, Failover, Avoid, Leave, TooClose, Close, Band, Far, Lost, Approach, TooFar, Corner,
+    OutOfRange, FoundWall, ChooseSide, Search)
+
+assert [layer for layer in ALL_LAYERS if not issubclass(layer, Beyond)] == list(LAYERS)
+
+__all__ = ["ALL_LAYERS", "Avoid", "Failover", "Leave", "ChooseSide"]
