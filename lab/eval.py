@@ -25,6 +25,8 @@ import tempfile
 import threading
 from pathlib import Path
 
+import msgspec
+
 from common.args import add_region_arguments, region_from_args, resolve_map
 from common.description import load_description
 from common.errors import WallsimError
@@ -67,6 +69,10 @@ def add_arguments(parser) -> None:
                         help="a sensor fault from T simulated seconds into each episode: "
                         "silent, stuck, noisy@T:STD, dropout@T:P (ROBOT:SENSOR:KIND@T[:ARG] "
                         "also accepted); repeatable")
+    parser.add_argument("--sensor-noise", default=None, metavar="FIELD=VALUE,...",
+                        help="range noise on every sensor of the description: noise_std, "
+                        "noise_proportional, dropout_probability, outlier_probability "
+                        "(e.g. noise_std=0.02,dropout_probability=0.05)")
     parser.add_argument("--robots", type=int, default=1, metavar="K",
                         help="robots in each episode's world, each from its own start")
     parser.add_argument("--follow", choices=FOLLOW_CHOICES, default=None,
@@ -84,6 +90,39 @@ def _fault_texts(faults: list[str]) -> list[str]:
     for text in texts:
         parse_fault(text)  # a bad fault fails now, with its one-line error
     return texts
+
+
+NOISE_FIELDS = ("noise_std", "noise_proportional", "dropout_probability", "outlier_probability")
+
+
+def sensor_noise(text: str | None) -> dict[str, float]:
+    """``--sensor-noise noise_std=0.02,dropout_probability=0.05`` as a dict (checked)."""
+    if not text:
+        return {}
+    noise = {}
+    for item in text.split(","):
+        name, _, value = item.partition("=")
+        name = name.strip()
+        if name not in NOISE_FIELDS:
+            raise WallsimError("--sensor-noise", f"unknown field {name!r} (known: "
+                               f"{', '.join(NOISE_FIELDS)})")
+        try:
+            number = float(value)
+        except ValueError:
+            number = math.nan
+        if not (math.isfinite(number) and number >= 0 and (name == "noise_std" or number <= 1)):
+            raise WallsimError("--sensor-noise", f"{name}: expected a number >= 0"
+                               f"{'' if name == 'noise_std' else ' and <= 1'}, got {value!r}")
+        noise[name] = number
+    return noise
+
+
+def with_sensor_noise(description, noise: dict[str, float]):
+    """The description with these noise fields on every sensor."""
+    if not noise:
+        return description
+    sensors = [msgspec.structs.replace(s, **noise) for s in description.sensors]
+    return msgspec.structs.replace(description, sensors=sensors)
 
 
 def _validate(args):
@@ -111,7 +150,8 @@ def _validate(args):
 
 def run(args) -> int:
     map_path, world_map, region = _validate(args)
-    description = load_description(args.description)
+    noise = sensor_noise(args.sensor_noise)
+    description = with_sensor_noise(load_description(args.description), noise)
     params = with_follow(load_params(args.params), args.follow)
     faults = _fault_texts(args.fault)
     specs = [EpisodeSpec(i, args.seed + i, args.duration, region, args.robots)
@@ -165,9 +205,10 @@ _worker_state: dict = {}
 
 
 def _init_worker(map_path: str, description_path, params_path, faults: list[str],
-                 follow: str | None = None) -> None:
+                 follow: str | None = None, noise: dict | None = None) -> None:
     _worker_state.update(world_map=load_map(map_path),
-                         description=load_description(description_path),
+                         description=with_sensor_noise(load_description(description_path),
+                                                       noise or {}),
                          params=with_follow(load_params(params_path), follow),
                          faults=[parse_fault(f) for f in faults])
 
@@ -178,7 +219,8 @@ def _run_one_inproc(spec: EpisodeSpec) -> list[EpisodeRecord]:
 
 
 def _run_inproc_all(specs, map_path, args, faults, progress) -> list[list[EpisodeRecord]]:
-    init = (str(map_path), args.description, args.params, faults, args.follow)
+    init = (str(map_path), args.description, args.params, faults, args.follow,
+            sensor_noise(args.sensor_noise))
     if args.jobs == 1:
         _init_worker(*init)
         records = []
@@ -199,6 +241,11 @@ def _run_zenoh_all(specs, map_path, args, faults, progress) -> list[list[Episode
     log_dir = Path(args.log_dir or tempfile.mkdtemp(prefix="wallsim-eval-"))
     log_dir.mkdir(parents=True, exist_ok=True)
     description = Path(args.description) if args.description else None
+    noise = sensor_noise(args.sensor_noise)
+    if noise:  # the robot processes read the noisy description from a file
+        noisy = with_sensor_noise(load_description(args.description), noise)
+        description = log_dir / "description.yaml"
+        description.write_bytes(msgspec.yaml.encode(noisy))
     params = Path(args.params) if args.params else None
     records: list[list[EpisodeRecord] | None] = [None] * len(specs)
     errors: list[BaseException] = []

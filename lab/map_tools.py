@@ -19,7 +19,8 @@ MAX_PIXELS = 100_000_000  # refuse to write an image this big: almost surely a w
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="map_command", required=True, metavar="{check,render}")
+    sub = parser.add_subparsers(dest="map_command", required=True,
+                                metavar="{check,render,obstacles}")
 
     check = sub.add_parser("check", help="load a map of either kind and summarise it")
     check.add_argument("path", help="a vector map or a map_server YAML")
@@ -41,6 +42,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--image", help="PGM file name, relative to OUT's folder (default: OUT with .pgm)"
     )
     render.set_defaults(_map_run=run_render)
+
+    obstacles = sub.add_parser("obstacles", help="add obstacles at random on the walls' paths")
+    obstacles.add_argument("source", help="a vector map with a start_region")
+    obstacles.add_argument("out", help="the vector map to write")
+    obstacles.add_argument("--count", type=int, default=6, help="obstacles (default 6)")
+    obstacles.add_argument("--seed", type=int, default=0, help="layout seed (default 0)")
+    obstacles.set_defaults(_map_run=run_obstacles)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -79,6 +87,19 @@ def describe(world: WorldMap) -> str:
     return "\n".join(lines)
 
 
+# --- obstacles ---------------------------------------------------------------------------
+
+
+def run_obstacles(args: argparse.Namespace) -> int:
+    from lab.obstacles import with_obstacles
+
+    if args.count < 1:
+        raise WallsimError("--count", f"expected at least 1, got {args.count}")
+    _write_bytes(Path(args.out), with_obstacles(Path(args.source), args.count, args.seed))
+    print(f"wrote {args.out} ({args.count} obstacles, seed {args.seed})")
+    return 0
+
+
 # --- render ------------------------------------------------------------------------------
 
 
@@ -97,7 +118,11 @@ def run_render(args: argparse.Namespace) -> int:
         raise WallsimError(out, "the image would overwrite the YAML; name it with --image")
     pixels, origin = rasterize(world, args.resolution, args.thickness)
     write_pgm(image_path, pixels)
-    _write_text(out, image_map_yaml(world, image_name, args.resolution, origin, args))
+    text = image_map_yaml(world, image_name, args.resolution, origin, args)
+    _write_text(out, text)
+    if _named(world):  # the image's walls take the names of the vector walls they draw
+        names = image_wall_names(world, load_map(out))
+        _write_text(out, text + f"wall_names: [{', '.join(json.dumps(n) for n in names)}]\n")
     height, width = pixels.shape
     print(f"wrote {out} and {image_path} ({width} x {height} px, {args.resolution:g} m/px)")
     return 0
@@ -127,6 +152,30 @@ def rasterize(
     shapely.prepare(drawn)
     wall = shapely.intersects_xy(drawn, xs[np.newaxis, :], ys[:, np.newaxis])
     return np.where(wall, WALL_PIXEL, FREE_PIXEL).astype(np.uint8), origin
+
+
+def _named(world: WorldMap) -> bool:
+    """Whether some wall has a name of its own (not arena, wall0, wall1, ...)."""
+    defaults = {"arena"} | {f"wall{i}" for i in range(len(world.wall_names))}
+    return any(name not in defaults for name in world.wall_names)
+
+
+def image_wall_names(vector: WorldMap, image: WorldMap) -> list[str]:
+    """For each wall of ``image`` (a drawing of ``vector``), the name of the vector wall
+    nearest to most of its segments' midpoints; a second blob of one wall gets a suffix."""
+    from lab.metrics import distances_to_walls
+
+    segments = np.asarray(image.segments).reshape(-1, 4)
+    middles = (segments[:, :2] + segments[:, 2:]) / 2
+    nearest = np.argmin(distances_to_walls(middles, vector), axis=1)
+    names, used = [], {}
+    for wall in range(len(image.wall_names)):
+        votes = np.bincount(nearest[np.asarray(image.wall_ids) == wall],
+                            minlength=len(vector.wall_names))
+        name = vector.wall_names[int(np.argmax(votes))]
+        used[name] = used.get(name, 0) + 1
+        names.append(name if used[name] == 1 else f"{name}_{used[name]}")
+    return names
 
 
 def write_pgm(path: Path, pixels: np.ndarray) -> None:

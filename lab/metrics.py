@@ -31,13 +31,12 @@ from typing import Sequence
 import numpy as np
 import shapely
 
-from robot.controller import ControllerParams, Thresholds
+from robot.controller import FOLLOW_CHOICES, ControllerParams, Thresholds
 from server.geometry import point_segment_distances
 
 CHUNK_ELEMENTS = 1 << 20  # points x segments per distance block (a few 8 MB arrays)
 OBSTACLE_PREFIX = "obstacle"  # walls named obstacle... are obstacles: never the one to follow
 SETTLE_WINDOW = 60.0  # s: settled means within the limits from then on (95 %), this long at least
-FOLLOW_CHOICES = ("any", "outer", "inner", "left", "right")
 
 
 @dataclass(frozen=True)

@@ -66,25 +66,41 @@ def _nearest_return(percept: Percept, names) -> tuple[float, str] | None:
 
 class Avoid(Beyond):
     """Something ahead, nearer than ``avoid_distance``, on a sonar that looks ahead: turn
-    away from the wall being followed (searching: towards the side that sees farther),
-    slowing down as it comes nearer, until the way is clear."""
+    away from the wall being followed (searching: towards the side that sees farther; a
+    side whose sonar reads too close is never chosen while the other is clear), slowing
+    down as it comes nearer, and keep turning that way until the way is clear. Squeezed,
+    with both side sonars too close: turn on the spot, or creep straight on once the way
+    ahead is clear. The paper's layers then follow the obstacle's side and come back."""
 
     name, switch = "avoid", "avoid"
 
     def propose(self, percept: Percept) -> Proposal | None:
-        fronts = [name for name, sonar in percept.sonars.items() if sonar.front]
-        nearest = _nearest_return(percept, fronts)
-        if nearest is None or nearest[0] >= self.params.avoid_distance:
-            return None
         state, p = percept.state, self.params
-        if state.mode is Mode.FOLLOWING:
-            turn = -percept.towards_wall
+        fronts = [name for name, sonar in percept.sonars.items() if sonar.front]
+        sides = [name for name, sonar in percept.sonars.items() if not sonar.front]
+        ahead = _nearest_return(percept, fronts)
+        blocked = ahead is not None and ahead[0] < p.avoid_distance
+        cramped = {percept.sonars[n].side for n in sides if _too_close(percept, n)}
+        if not blocked:
+            if fronts and cramped == {1, -1}:  # squeezed, the way ahead clear: creep out
+                return Proposal(self.name, Command(p.search_start_linear, 0.0), task="")
+            return None
+        if state.task == self.name and state.behaviour == self.name:
+            turn = state.task_side  # keep turning the way it started
         else:
-            turn = state.task_side or _roomier_side(percept)
-        distance = max(0.0, nearest[0]) if math.isfinite(nearest[0]) else 0.0
-        slow = p.min_limit_fraction * percept.sonars[nearest[1]].max_range
+            turn = -percept.towards_wall if state.mode is Mode.FOLLOWING \
+                else _roomier_side(percept)
+            if turn in cramped and -turn not in cramped:
+                turn = -turn
+        distance = max(0.0, ahead[0]) if math.isfinite(ahead[0]) else 0.0
+        slow = p.min_limit_fraction * percept.sonars[ahead[1]].max_range
         scale = min(1.0, max(0.0, (distance - slow) / max(1e-9, p.avoid_distance - slow)))
-        return Proposal(self.name, Command(p.low_linear * scale, turn * p.angular))
+        linear = 0.0 if cramped else p.low_linear * scale
+        return Proposal(self.name, Command(linear, turn * p.angular), task=self.name)
+
+
+def _too_close(percept: Percept, name: str) -> bool:
+    return percept.thresholds[name].zone(percept.readings.get(name)) is Zone.TOO_CLOSE
 
 
 def _roomier_side(percept: Percept) -> int:
@@ -145,7 +161,8 @@ class Leave(Beyond):
     along a wall that encloses the robot away from it. Past ``classify_turn`` radians the
     wall is inner or outer, and the wrong kind is left for the other one. Where to: the
     middle of the path run along the wall so far (dead reckoning) lies inside the loop.
-    An outer wall is left towards it (the inner wall is in there), an inner one straight
+    An outer wall is left towards it once the robot has turned ``leave_outer_turn``
+    radians (most of a loop: the inner wall is in there), an inner one at once, straight
     away from it. Turn on the spot to that heading, drive straight until a side sonar has
     a wall within maxRange (or ``cross_distance`` m), then search; the next wall is judged
     afresh."""
@@ -185,6 +202,8 @@ class Leave(Beyond):
         state.wall_kind = kind
         if kind == p.follow:
             return None
+        if kind == "outer" and abs(state.turned) < p.leave_outer_turn:
+            return None  # most of a loop first, so that its middle is inside
         sx, sy, total = state.path_sum
         middle = math.atan2(sy / total - state.y, sx / total - state.x) if total > 0 \
             else state.heading - percept.towards_wall * math.pi / 2
@@ -275,7 +294,7 @@ class Corner(Beyond):
 
 
 ALL_LAYERS: tuple[type[Behaviour], ...] = (  # highest priority first
-    Guard, Failover, Avoid, Leave, TooClose, Close, Band, Far, Lost, Approach, TooFar, Corner,
+    Failover, Avoid, Guard, Leave, TooClose, Close, Band, Far, Lost, Approach, TooFar, Corner,
     OutOfRange, FoundWall, ChooseSide, Search)
 
 assert [layer for layer in ALL_LAYERS if not issubclass(layer, Beyond)] == list(LAYERS)

@@ -63,6 +63,10 @@ class Zone(StrEnum):
     OUT_OF_RANGE = "out_of_range"
 
 
+FOLLOW_CHOICES = ("any", "outer", "inner", "left", "right")  # which wall: the ``follow`` param
+Follow = Literal["any", "outer", "inner", "left", "right"]
+
+
 class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     """Velocities and thresholds; defaults documented in robot/params/wall_follower.yaml."""
 
@@ -83,8 +87,9 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     dead_after: float = 1.0       # s without a reading: silent
     stuck_turn: float = 0.5       # rad turned with the same reading: stuck
     filter: bool = False          # the median of each sonar's last three readings
-    follow: Literal["any", "outer", "inner", "left", "right"] = "any"
+    follow: Follow = "any"        # the wall to follow (robot/beyond.py Leave, ChooseSide)
     classify_turn: float = 2.5    # rad turned round a wall before it counts as outer/inner
+    leave_outer_turn: float = 5.0  # rad turned along an outer wall before it is left
     cross_distance: float = 8.0   # m driven straight at most, away from a wall left behind
     corner: bool = False          # a tight swing round a corner of a small wall
     corner_linear: float = 0.4    # m/s, and ...

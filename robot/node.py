@@ -43,7 +43,7 @@ from common.session import (
     open_session,
     stop_on_signals,
 )
-from robot.controller import load_params
+from robot.controller import FOLLOW_CHOICES, load_params, with_follow
 from robot.pilot import Pilot
 
 log = logging.getLogger("wallsim.robot")
@@ -259,6 +259,9 @@ def add_arguments(parser) -> None:
                         help="robot description YAML (default: the shipped default robot)")
     parser.add_argument("--params", default=None, metavar="FILE",
                         help="wall follower parameters YAML (default: the shipped defaults)")
+    parser.add_argument("--follow", choices=FOLLOW_CHOICES, default=None,
+                        help="the wall to follow: any (the paper's: the first met), outer, "
+                        "inner, left, right (default: the params file's)")
     add_region_arguments(parser)
     parser.add_argument("--seed", type=int, default=None, help="start pose seed")
     parser.add_argument("--prefix", default=keys.DEFAULT_PREFIX)
@@ -272,7 +275,7 @@ def run(args) -> int:
     if args.id is not None and not keys.valid_robot_id(args.id):
         raise WallsimError("--id", f"invalid robot id {args.id!r}")
     description = load_description(args.description)
-    pilot = Pilot(description, load_params(args.params))
+    pilot = Pilot(description, with_follow(load_params(args.params), args.follow))
     options = RobotOptions(args.prefix, args.id, region_from_args(args), args.seed,
                            args.spawn_timeout)
     stop = stop_on_signals()

@@ -34,9 +34,22 @@ def image_map(path: Path, spec: ImageMapSpec) -> WorldMap:
     ids = number_walls(segments, _occupied_blobs(occupied)[cells])
     spawn = spec.spawn or _default_spawn(path, occupied, free, (ox, oy), res)
     name = spec.name if spec.name is not None else path.stem
+    names = _wall_names(path, spec, int(ids.max()) + 1 if len(ids) else 0)
     return build_world_map(
-        path, name, bounds, segments, spawn, spec.start_region, "image extent", (ids, ())
+        path, name, bounds, segments, spawn, spec.start_region, "image extent", (ids, names)
     )
+
+
+def _wall_names(path: Path, spec: ImageMapSpec, walls: int) -> tuple[str, ...]:
+    """``wall_names`` (wallsim's own key), one per wall in wall order; () for wall0, ..."""
+    if spec.wall_names is None:
+        return ()
+    if len(spec.wall_names) != walls:
+        raise WallsimError(path, f"wall_names: expected {walls} names (one per wall), got "
+                           f"{len(spec.wall_names)}")
+    if len(set(spec.wall_names)) != walls or not all(n.strip() for n in spec.wall_names):
+        raise WallsimError(path, "wall_names: expected distinct, non-empty names")
+    return tuple(spec.wall_names)
 
 
 def _check_image_spec(path: Path, spec: ImageMapSpec) -> None:

@@ -82,6 +82,7 @@ class ImageMapSpec(Struct):  # map_server ignores unknown keys, so wallsim does 
     name: str | None = None
     spawn: PoseSpec | None = None
     start_region: RegionSpec | None = None
+    wall_names: list[str] | None = None  # one per wall, in wall order (maps/README.md)
 
 
 # What a field expects, in words, where msgspec would only name the type.

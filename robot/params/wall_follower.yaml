@@ -24,6 +24,7 @@ stuck_turn: 0.5           # rad turned while a sonar repeats one value: it is st
 filter: false             # the median of each sonar's last three readings
 follow: any               # any (the paper: the first wall met), outer, inner, left, right
 classify_turn: 2.5        # rad turned round a wall before it is judged outer or inner
+leave_outer_turn: 5.0    # rad turned along an outer wall before leaving it (towards its middle)
 cross_distance: 8.0       # m: at most this far across, leaving a wall of the wrong kind
 corner: false             # a tight swing round the corners of a small wall
 corner_linear: 0.4        # m/s, with ...

@@ -25,6 +25,7 @@ stuck_turn: 0.5
 filter: true              # the median of each sonar's last three readings
 follow: any               # --follow outer|inner|left|right overrides it
 classify_turn: 2.5
+leave_outer_turn: 5.0
 cross_distance: 8.0
 corner: true              # a tight swing round the corners of a small wall
 corner_linear: 0.4
