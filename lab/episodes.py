@@ -92,8 +92,7 @@ def run_inproc_robots(spec: EpisodeSpec, world_map, description: RobotDescriptio
     ids = robot_ids(spec.robots)
     pilots, records = {}, {}
     for k, robot_id in enumerate(ids):
-        placement = world.spawn(robot_id, description, region=spec.region,
-                                seed=robot_seed(spec.seed, k))
+        placement = _spawn_apart(world, robot_id, description, spec, k)
         pilots[robot_id] = Pilot(description, params)
         pose = placement.pose
         records[robot_id] = EpisodeRecord(spec, (pose.x, pose.y, pose.theta), robot=robot_id)
@@ -125,6 +124,25 @@ def run_inproc_robots(spec: EpisodeSpec, world_map, description: RobotDescriptio
         record.tracking_losses = state.tracking_losses
         record.tracked = _tracked_at(record)
     return [records[robot_id] for robot_id in ids]
+
+
+def _spawn_apart(world: World, robot_id: str, description, spec: EpisodeSpec, k: int):
+    """Robot k from seed robot_seed(seed, k); while its body overlaps an earlier robot's,
+    again from the next seeds (the engine may place robots on top of each other)."""
+    for attempt in range(PLACEMENT_ATTEMPTS):
+        seed = robot_seed(spec.seed, k) + attempt * ROBOT_SEED_STRIDE * MAX_ROBOTS
+        placement = world.spawn(robot_id, description, region=spec.region, seed=seed)
+        pose, others = placement.pose, world.poses()[:-1]
+        if not len(others) or np.min(np.hypot(others[:, 0] - pose.x, others[:, 1] - pose.y)) \
+                > 2 * description.radius + 1e-9:
+            return placement
+        world.remove(robot_id)
+    raise WallsimError(robot_id, f"no start clear of the other robots in "
+                       f"{PLACEMENT_ATTEMPTS} tries")
+
+
+PLACEMENT_ATTEMPTS = 50
+MAX_ROBOTS = 1000  # seeds of robot k's further attempts stay clear of the other robots'
 
 
 # ---------------------------------------------------------------------- over Zenoh

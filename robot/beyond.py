@@ -83,20 +83,21 @@ class Avoid(Beyond):
         cramped = {percept.sonars[n].side for n in sides if _too_close(percept, n)}
         if not blocked:
             if fronts and cramped == {1, -1}:  # squeezed, the way ahead clear: creep out
-                return Proposal(self.name, Command(p.search_start_linear, 0.0), task="")
+                return Proposal(self.name, Command(p.search_start_linear, 0.0))
             return None
-        if state.task == self.name and state.behaviour == self.name:
-            turn = state.task_side  # keep turning the way it started
+        if state.behaviour == self.name:
+            turn = state.avoid_side  # keep turning the way it started
         else:
             turn = -percept.towards_wall if state.mode is Mode.FOLLOWING \
                 else _roomier_side(percept)
             if turn in cramped and -turn not in cramped:
                 turn = -turn
+            state.avoid_side = turn
         distance = max(0.0, ahead[0]) if math.isfinite(ahead[0]) else 0.0
         slow = p.min_limit_fraction * percept.sonars[ahead[1]].max_range
         scale = min(1.0, max(0.0, (distance - slow) / max(1e-9, p.avoid_distance - slow)))
         linear = 0.0 if cramped else p.low_linear * scale
-        return Proposal(self.name, Command(linear, turn * p.angular), task=self.name)
+        return Proposal(self.name, Command(linear, turn * p.angular))
 
 
 def _too_close(percept: Percept, name: str) -> bool:
@@ -207,9 +208,10 @@ class Leave(Beyond):
         sx, sy, total = state.path_sum
         middle = math.atan2(sy / total - state.y, sx / total - state.x) if total > 0 \
             else state.heading - percept.towards_wall * math.pi / 2
-        target = middle if kind == "outer" else middle + math.pi
+        if kind == "inner":  # away from the middle
+            middle += math.pi
         return Proposal(self.name, Command(0.0, 0.0), give_up=True, task=LEAVE_TURN,
-                        target=state.heading + _wrap(target - state.heading))
+                        target=state.heading + _wrap(middle - state.heading))
 
 
 def _wrap(angle: float) -> float:
@@ -293,8 +295,45 @@ class Corner(Beyond):
                                            p.corner_angular_tight * percept.towards_wall))
 
 
+class GiveWay(Beyond):
+    """Other robots: something within ``give_way_distance`` on a right-hand sonar that is
+    not the tracked one: stop and let it pass (priority to the right: of two robots whose
+    paths converge, exactly one has the other on its right). Given up as soon as the
+    thing shows it does not move (its range unchanged for a second), after ``yield_for``
+    s at most, and not taken up again before it has gone out of that distance."""
+
+    name, switch = "give_way", "give_way"
+
+    def propose(self, percept: Percept) -> Proposal | None:
+        state, p = percept.state, self.params
+        rights = [n for n, sonar in percept.sonars.items()
+                  if sonar.side < 0 and not sonar.front and n != state.tracked]
+        near = _nearest_return(percept, rights)
+        if near is None or near[0] >= p.give_way_distance:
+            state.gave_way = False
+            return None
+        if state.gave_way:
+            return None  # waited already: that one is not going to move
+        if state.behaviour == self.name:  # waiting already
+            waited = percept.time - state.wait_since
+            moved = abs(near[0] - state.wait_reading) > STILL
+            if waited > p.yield_for or (percept.time - state.wait_still >= STILL_FOR
+                                        and not moved):
+                state.gave_way = True
+                return None
+            if moved:  # it moves: wait from its new range
+                state.wait_reading, state.wait_still = near[0], percept.time
+            return Proposal(self.name, Command(0.0, 0.0))
+        state.wait_since = state.wait_still = percept.time
+        state.wait_reading = near[0]
+        return Proposal(self.name, Command(0.0, 0.0))
+
+
+STILL, STILL_FOR = 0.02, 1.0  # m, s: a range that moves less in that time is a wall's
+
+
 ALL_LAYERS: tuple[type[Behaviour], ...] = (  # highest priority first
-    Failover, Avoid, Guard, Leave, TooClose, Close, Band, Far, Lost, Approach, TooFar, Corner,
+    Failover, Avoid, Guard, GiveWay, Leave, TooClose, Close, Band, Far, Lost, Approach, TooFar, Corner,
     OutOfRange, FoundWall, ChooseSide, Search)
 
 assert [layer for layer in ALL_LAYERS if not issubclass(layer, Beyond)] == list(LAYERS)

@@ -96,6 +96,9 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     corner_angular_tight: float = 0.5  # rad/s: the corner layer's swing (a 0.8 m circle)
     corner_window: float = 12.0   # s after the wall was last within maxLimit
     approach: bool = False        # drive to a wall seen far off instead of turning on the spot
+    give_way: bool = False        # other robots: stop for one close on the right
+    give_way_distance: float = 0.9  # m
+    yield_for: float = 5.0        # s at most
     # The paper's thresholds, as fractions of the tracked sonar's max range R (R/8, R/4,
     # R/2, 7R/8): the one source of these numbers. ``Thresholds`` holds them in metres, under
     # the paper's names (minLimit, minRange, maxRange, maxLimit).
@@ -186,6 +189,11 @@ class ControllerState:
     task_odometer: float = 0.0
     task_side: int = 0           # its turn: +1 counter-clockwise, -1 clockwise
     task_target: float = 0.0     # a heading it turns to
+    avoid_side: int = 0          # avoid: the way it turns
+    wait_since: float = 0.0      # give_way: waiting since, ...
+    wait_still: float = 0.0      # ... since the range last moved, ...
+    wait_reading: float = 0.0    # ... the range of what it waits for
+    gave_way: bool = False       # ... and waited for this one already
     seen_at: float | None = None  # when the tracked reading was last within maxLimit
 
 

@@ -32,3 +32,6 @@ corner_linear: 0.4
 corner_angular_tight: 0.5
 corner_window: 12.0
 approach: true            # drive to a wall seen at range
+give_way: true            # other robots: stop for one close on the right
+give_way_distance: 0.9
+yield_for: 5.0
