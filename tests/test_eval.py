@@ -156,3 +156,52 @@ def test_the_fault_text_is_checked():
         with pytest.raises(Exception, match="--fault"):
             parse_fault(bad)
     assert math.isfinite(fault.after)
+
+
+# --------------------------------------------------------------------------- beyond the paper
+
+from lab.episodes import run_inproc_robots  # noqa: E402
+from lab.eval import sensor_noise, with_sensor_noise  # noqa: E402
+
+
+def test_robots_share_a_world_and_robot0_is_the_single_robot():
+    world_map = load_map(DD)
+    spec = EpisodeSpec(0, 4, 30.0, robots=3)
+    alone = run_inproc(EpisodeSpec(0, 4, 30.0), world_map, load_description(), load_params())
+    robots = run_inproc_robots(spec, world_map, load_description(), load_params())
+    assert [r.robot for r in robots] == ["robot0", "robot1", "robot2"]
+    assert robots[0].start == alone.start  # robot0's start is the one-robot episode's
+    starts = [r.start[:2] for r in robots]
+    assert min(math.dist(a, b) for i, a in enumerate(starts) for b in starts[i + 1:]) > 0.4
+    assert all(len(r.t) == 300 and len(r.heading) == 300 for r in robots)
+
+
+def test_sensor_noise_is_parsed_and_applied():
+    noise = sensor_noise("noise_std=0.02,dropout_probability=0.1")
+    assert noise == {"noise_std": 0.02, "dropout_probability": 0.1}
+    noisy = with_sensor_noise(load_description(), noise)
+    assert all(s.noise_std == 0.02 and s.dropout_probability == 0.1 for s in noisy.sensors)
+    assert sensor_noise(None) == {}
+    for bad in ("noise=0.1", "dropout_probability=2", "noise_std=-1", "noise_std=x"):
+        with pytest.raises(Exception, match="--sensor-noise"):
+            sensor_noise(bad)
+
+
+@pytest.mark.system
+def test_eval_counts_every_robot_and_reports_the_wall_asked_for(tmp_path):
+    out = tmp_path / "out.json"
+    run = wallsim_eval("--map", str(DD), "--episodes", "2", "--duration", "60", "--seed", "3",
+                       "--robots", "2", "--follow", "right", "--params",
+                       "robot/params/wall_follower_extended.yaml", "--json", str(out),
+                       "--quiet")
+    assert run.returncode == 0, run.stderr
+    report = json.loads(out.read_text())
+    assert report["robots"] == 2 and report["follow"] == "right"
+    assert [(e["seed"], e["robot"]) for e in report["episodes"]] == [
+        (3, "robot0"), (3, "robot1"), (4, "robot0"), (4, "robot1")]
+    assert report["summary"]["episodes"] == 4 and report["summary"]["robots_per_episode"] == 2
+    for episode in report["episodes"]:
+        assert episode["wall_side"] == "right" and episode["as_asked"] is True
+        assert episode["wall_kind"] in ("outer", "inner")
+    assert report["summary"]["as_asked_rate"] == 1.0
+    assert "2 robots an episode" in run.stdout

@@ -412,3 +412,82 @@ def test_connected_walls_on_tens_of_thousands_of_segments():
     segments = np.vstack([np.asarray(square(0.5, c)) for c in corners])  # 50 000 segments
     ids = connected_walls(segments)
     assert len(ids) == 50_000 and np.all(np.bincount(ids) % 4 == 0)  # whole squares
+
+
+# --- beyond the paper: which wall, on which side, obstacles, settling ---------------------
+
+from lab.metrics import as_asked, is_obstacle, settle_time, wall_kind_of, wall_side_of  # noqa
+
+
+def test_outer_is_the_wall_that_encloses_the_robot():
+    between = circle(3.0, 1)  # in the ring, between the inner and the outer square
+    assert wall_kind_of(RING, 0, between) == "outer"
+    assert wall_kind_of(RING, 1, between) == "inner"
+    assert metrics(trajectory(circle(4.0, 1)), RING, found_wall_at=0.0).wall_kind == "outer"
+    assert metrics(trajectory(circle(2.0, 1)), RING, found_wall_at=0.0).wall_kind == "inner"
+
+
+def test_the_side_of_the_wall_comes_from_the_heading():
+    xy = circle(4.0, 1)  # counter-clockwise, 1 m inside the room's wall: the wall is right
+    angles = np.arctan2(xy[:, 1], xy[:, 0])
+    ccw = angles + math.pi / 2
+    assert wall_side_of(ROOM, 0, xy, ccw) == "right"
+    assert wall_side_of(ROOM, 0, xy, ccw + math.pi) == "left"  # the other way round
+    m = metrics(Trajectory(np.arange(len(xy)) / 10, xy, None, ccw), ROOM, found_wall_at=0.0)
+    assert m.wall_side == "right"
+    assert metrics(trajectory(xy), ROOM, found_wall_at=0.0).wall_side is None  # no headings
+
+
+def test_following_an_obstacle_is_a_failure():
+    box = make_map(square(5.0) + square(0.3, centre=(2.0, 2.0)),
+                   wall_names=("arena", "obstacle_box"))
+    near_box = circle(1.0, 2, centre=(2.0, 2.0))
+    m = metrics(trajectory(near_box), box, found_wall_at=0.0)
+    assert m.wall == "obstacle_box" and m.on_obstacle and m.time_in_limits == 1.0
+    assert not m.success
+    assert is_obstacle("obstacle_pillar") and not is_obstacle("outer_d") and not is_obstacle(None)
+    assert summarize([m])["on_obstacle"] == 1
+
+
+def test_settled_is_from_when_the_robot_stays_within_the_limits():
+    t = np.arange(0.0, 600.0, 0.1)
+    within = t >= 100.0
+    assert settle_time(t, within) == pytest.approx(100.0)
+    within[3000:3020] = False  # a 2 s slip later on does not unsettle it
+    assert settle_time(t, within) == pytest.approx(100.0)
+    assert settle_time(t, np.zeros_like(t, dtype=bool)) is None
+    late = t >= 580.0  # within only in the last 20 s: less than the window left
+    assert settle_time(t, late) is None
+
+
+def test_as_asked():
+    assert as_asked("any", "outer", "left") is None
+    assert as_asked("outer", "outer", "left") and not as_asked("inner", "outer", "left")
+    assert as_asked("left", "inner", "left") and not as_asked("right", "inner", "left")
+
+
+def test_vector_walls_may_have_names(tmp_path):
+    path = tmp_path / "named.yaml"
+    path.write_text("name: n\narena: {xmin: 0, ymin: 0, xmax: 10, ymax: 10}\n"
+                    "spawn: {x: 1, y: 1}\nwalls:\n"
+                    "  - {name: pillar, polygon: [[4, 4], [5, 4], [5, 5]]}\n"
+                    "  - {polyline: [[1, 8], [2, 8]]}\n")
+    assert load_map(path).wall_names == ("arena", "pillar", "wall1")
+    path.write_text(path.read_text().replace("{polyline", "{name: pillar, polyline"))
+    with pytest.raises(Exception, match=r"walls\[1\].name"):
+        load_map(path)
+
+
+def test_the_obstacle_maps_name_their_obstacles_in_both_formats():
+    vector = load_map(MAPS / "dd_obstacles.yaml")
+    image = load_map(MAPS / "dd_obstacles_image.yaml")
+    assert vector.wall_names[:3] == ("arena", "outer_d", "inner_d")
+    obstacles = {n for n in vector.wall_names if is_obstacle(n)}
+    assert len(obstacles) == 6 and {n for n in image.wall_names if is_obstacle(n)} == obstacles
+    # each image wall is drawn where the vector wall of that name is
+    from lab.metrics import distances_to_walls
+    for index, name in enumerate(image.wall_names):
+        mine = np.asarray(image.segments)[np.asarray(image.wall_ids) == index]
+        middles = (mine[:, :2] + mine[:, 2:]) / 2
+        nearest = np.argmin(distances_to_walls(middles, vector), axis=1)
+        assert vector.wall_names[int(np.bincount(nearest).argmax())] == name

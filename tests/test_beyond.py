@@ -1,0 +1,302 @@
+"""The layers beyond the paper (robot/beyond.py, robot/senses.py), one by one, on readings
+made by hand. Pure Python, simulated times only. Each layer is off in the paper's defaults
+and switched on by its own parameter."""
+
+from __future__ import annotations
+
+import math
+
+import msgspec
+import pytest
+
+from common.description import load_description
+from robot.beyond import (
+    ALL_LAYERS,
+    Approach,
+    Avoid,
+    ChooseSide,
+    Corner,
+    Failover,
+    GiveWay,
+    Leave,
+)
+from robot.controller import (
+    LAYERS,
+    Command,
+    ControllerParams,
+    Mode,
+    OutOfRange,
+    Sonar,
+    WallFollower,
+    load_params,
+    sonars_of,
+    with_follow,
+)
+from robot.senses import SILENT, STUCK, SonarMonitor
+
+INF = math.inf
+EXTENDED = load_params("robot/params/wall_follower_extended.yaml")
+P = ControllerParams()
+LEFT = Sonar("left", +1, 3.0, 0.7854)
+RIGHT = Sonar("right", -1, 3.0, -0.7854)
+FRONT = Sonar("front", +1, 3.0, 0.0)
+DT = 0.1
+
+
+def on(**switches) -> ControllerParams:
+    return msgspec.structs.replace(P, **switches)
+
+
+def run(wf: WallFollower, readings, start: float = 0.0, steps: int = 1, dt: float = DT):
+    """Step ``steps`` times with the same readings; the last command."""
+    command = None
+    for i in range(steps):
+        command = wf.step(start + i * dt, readings)
+    return command
+
+
+def following(tracked: str, params: ControllerParams, reading: float = 1.0,
+              sonars=(LEFT, RIGHT, FRONT)) -> WallFollower:
+    wf = WallFollower(list(sonars), params)
+    other = "right" if tracked == "left" else "left"
+    wf.step(0.0, {tracked: reading, other: INF, "front": INF})
+    assert wf.state.mode is Mode.FOLLOWING and wf.state.tracked == tracked
+    return wf
+
+
+# --------------------------------------------------------------------------- switches
+
+def test_the_papers_defaults_run_the_papers_layers_only():
+    wf = WallFollower([LEFT, RIGHT], P)
+    assert [type(layer) for layer in wf.layers] == list(LAYERS)
+    assert wf.monitor is None and not wf.extended
+
+
+@pytest.mark.parametrize("switch, layer", [
+    ({"avoid": True}, Avoid), ({"check_sensors": True}, Failover),
+    ({"follow": "outer"}, Leave), ({"follow": "inner"}, Leave),
+    ({"follow": "left"}, ChooseSide), ({"follow": "right"}, ChooseSide),
+    ({"corner": True}, Corner), ({"approach": True}, Approach), ({"give_way": True}, GiveWay),
+])
+def test_each_layer_is_switched_on_by_its_own_parameter(switch, layer):
+    layers = [type(x) for x in WallFollower([LEFT, RIGHT], on(**switch)).layers]
+    assert layer in layers
+    assert [x for x in layers if x not in LAYERS] == [layer]
+    assert layers == [x for x in ALL_LAYERS if x in layers]  # in the stack's order
+
+
+def test_the_extended_file_switches_every_layer_on_and_each_can_go_off(tmp_path):
+    layers = [type(x) for x in WallFollower([LEFT, RIGHT], EXTENDED).layers]
+    # follow: any in the file, so neither Leave nor ChooseSide (--follow brings one)
+    assert set(ALL_LAYERS) - set(layers) == {Leave, ChooseSide}
+    assert Leave in [type(x) for x in WallFollower([LEFT], with_follow(EXTENDED, "inner")).layers]
+    text = open("robot/params/wall_follower_extended.yaml").read()
+    for switch, layer in (("avoid", Avoid), ("check_sensors", Failover), ("corner", Corner),
+                          ("approach", Approach), ("give_way", GiveWay)):
+        path = tmp_path / f"{switch}.yaml"
+        path.write_text(text.replace(f"\n{switch}: true", f"\n{switch}: false"))
+        without = [type(x) for x in WallFollower([LEFT, RIGHT], load_params(path)).layers]
+        assert layer not in without and len(without) == len(layers) - 1
+
+
+def test_front_sonars_are_told_apart_by_their_mount():
+    sonars = {s.name: s for s in sonars_of(load_description(
+        "common/descriptions/front_sonar.yaml"))}
+    assert sonars["front"].front and not sonars["left"].front and not sonars["right"].front
+    assert not Sonar("left", +1, 3.0).front  # no mount angle: a side sonar, as the paper's
+
+
+# --------------------------------------------------------------------------- avoid
+
+def test_avoid_turns_away_from_the_wall_and_slows_down_for_what_is_ahead():
+    wf = following("left", on(avoid=True))
+    command = run(wf, {"left": 1.0, "right": INF, "front": 0.7}, start=0.1)
+    assert wf.state.behaviour == "avoid"
+    assert command.angular == -P.angular  # the wall is on the left: turn right
+    assert 0 < command.linear < P.low_linear
+    command = run(wf, {"left": 1.0, "right": INF, "front": 2.0}, start=0.2)
+    assert wf.state.behaviour == "band"  # the way is clear: the paper's layers again
+
+
+def test_avoid_keeps_the_way_it_turns_and_never_into_a_side_too_close():
+    wf = following("right", on(avoid=True))
+    # the wall is on the right, so away is left; but the left sonar reads too close
+    command = run(wf, {"right": 1.0, "left": 0.3, "front": 0.6}, start=0.1)
+    assert command.angular == -P.angular and command.linear == 0.0
+    command = run(wf, {"right": 1.0, "left": INF, "front": 0.6}, start=0.2)
+    assert command.angular == -P.angular  # still the same way
+
+
+def test_avoid_creeps_out_when_squeezed_with_the_way_ahead_clear():
+    wf = following("left", on(avoid=True, guard=True), reading=-INF)
+    command = run(wf, {"left": -INF, "right": -INF, "front": INF}, start=0.1)
+    assert wf.state.behaviour == "avoid"
+    assert command == Command(P.search_start_linear, 0.0)
+
+
+def test_avoid_never_tracks_a_sonar_that_looks_ahead():
+    wf = WallFollower([LEFT, RIGHT, FRONT], on(avoid=True))
+    wf.step(0.0, {"left": INF, "right": INF, "front": 1.5})
+    assert wf.state.mode is Mode.SEARCHING
+    wf.step(0.1, {"left": 2.0, "right": INF, "front": 1.5})
+    assert wf.state.tracked == "left"
+
+
+# --------------------------------------------------------------------------- senses
+
+def test_a_sonar_without_readings_for_dead_after_is_silent_and_comes_back():
+    monitor = SonarMonitor(["left", "right"], dead_after=1.0, stuck_turn=0.5, median=False)
+    monitor.update(0.0, 0.0, {"left": 1.0, "right": 2.0})
+    for t in (0.1, 0.5, 0.9):
+        monitor.update(t, 0.0, {"left": None, "right": 2.0 + t})
+        assert monitor.healthy("left")
+    monitor.update(1.1, 0.0, {"left": None, "right": 2.5})
+    assert monitor.dead("left") == SILENT and monitor.healthy("right")
+    assert monitor.view({"left": 1.0, "right": 2.5})["left"] is None
+    monitor.update(1.2, 0.0, {"left": 1.3, "right": 2.5})
+    assert monitor.healthy("left")
+
+
+def test_a_sonar_is_stuck_when_its_value_survives_a_turn_not_a_straight_drive():
+    monitor = SonarMonitor(["left"], dead_after=1.0, stuck_turn=0.5, median=False)
+    for i in range(100):  # driving straight beside a straight wall: the same value
+        monitor.update(i * DT, 0.0, {"left": 1.25})
+    assert monitor.healthy("left")
+    monitor.update(10.1, 0.4, {"left": 1.25})
+    assert monitor.healthy("left")
+    monitor.update(10.2, 0.6, {"left": 1.25})
+    assert monitor.dead("left") == STUCK
+    monitor.update(10.3, 0.7, {"left": 1.26})
+    assert monitor.healthy("left")
+    for value in (INF, INF):  # +inf stays +inf in open space: never "stuck"
+        monitor.update(11.0, 5.0, {"left": value})
+    assert monitor.healthy("left")
+
+
+def test_the_median_removes_a_lost_echo_and_an_outlier():
+    monitor = SonarMonitor(["left"], dead_after=INF, stuck_turn=INF, median=True)
+    seen = []
+    for t, value in enumerate([1.0, 1.02, INF, 1.04, 0.31, 1.06]):
+        monitor.update(t * DT, 0.0, {"left": value})
+        seen.append(monitor.view({"left": value})["left"])
+    assert seen[2] == 1.02 and seen[4] == 1.04 and all(v < 2 for v in seen[1:])
+
+
+# --------------------------------------------------------------------------- failover
+
+def test_failover_turns_round_towards_the_dead_side_and_follows_with_the_other():
+    params = on(check_sensors=True, dead_after=0.5)
+    wf = following("left", params, sonars=(LEFT, RIGHT))
+    t = 0.1
+    while wf.state.behaviour != "failover":
+        wf.step(t, {"left": None, "right": INF})
+        t += DT
+        assert t < 2
+    assert wf.state.angular == P.angular  # towards the dead (left) side
+    # the right sonar sees the wall (its echo moving as the robot turns) but is taken
+    # only after half a turn: the robot then has the wall on its right
+    wf.step(t, {"left": None, "right": 1.2})
+    assert wf.state.tracked == "left" and wf.state.behaviour == "failover"
+    for i in range(int(math.pi / (P.angular * DT)) + 2):
+        t += DT
+        wf.step(t, {"left": None, "right": 1.2 + 0.001 * i})
+    assert wf.state.tracked == "right" and wf.state.mode is Mode.FOLLOWING
+    assert abs(wf.state.heading) > math.pi - 0.3
+
+
+def test_failover_takes_the_other_sonar_at_once_when_it_has_a_wall():
+    wf = following("left", on(check_sensors=True, dead_after=0.5), sonars=(LEFT, RIGHT))
+    for i in range(1, 8):
+        wf.step(i * DT, {"left": None, "right": 1.4})
+    assert wf.state.tracked == "right"
+
+
+# --------------------------------------------------------------------------- follow
+
+def test_follow_right_tracks_only_right_and_turns_a_left_wall_round():
+    wf = WallFollower([LEFT, RIGHT], with_follow(P, "right"))
+    command = wf.step(0.0, {"left": 1.5, "right": INF})
+    assert wf.state.mode is Mode.SEARCHING and wf.state.behaviour == "choose_side"
+    assert command == Command(0.0, P.angular)  # on the spot, towards the left wall
+    wf.step(0.1, {"left": 1.5, "right": 1.9})
+    assert wf.state.tracked == "right"
+
+
+def test_follow_outer_leaves_a_wall_it_goes_round():
+    params = with_follow(P, "outer")
+    wf = WallFollower([LEFT, RIGHT], params)
+    wf.step(0.0, {"left": 2.0, "right": INF})  # far (d): turning towards the left wall
+    t = 0.0
+    while wf.state.mode is Mode.FOLLOWING:
+        t += DT
+        wf.step(t, {"left": 2.0, "right": INF})
+        assert t < 100
+    # turned classify_turn towards it: an inner wall, left
+    assert wf.state.behaviour == "leave" and wf.state.wall_kind == "inner"
+    assert wf.state.turned >= params.classify_turn
+    assert wf.state.task == "leave_turn"
+
+
+def test_follow_inner_keeps_a_wall_it_goes_round():
+    wf = WallFollower([LEFT, RIGHT], with_follow(P, "inner"))
+    for i in range(600):
+        wf.step(i * DT, {"left": 2.0, "right": INF})
+    assert wf.state.mode is Mode.FOLLOWING and wf.state.wall_kind == "inner"
+
+
+# --------------------------------------------------------------------------- corner, approach
+
+def test_corner_swings_tight_after_the_wall_was_near_then_the_paper_again():
+    params = on(corner=True)
+    wf = following("left", params)
+    command = wf.step(0.1, {"left": INF, "right": INF})
+    assert wf.state.behaviour == "corner"
+    assert command == Command(params.corner_linear, params.corner_angular_tight)
+    later = 0.1 + params.corner_window + 0.5
+    wf.step(later, {"left": INF, "right": INF})
+    assert wf.state.behaviour in ("out_of_range", "lost")
+
+
+def test_approach_drives_to_a_wall_seen_at_range():
+    params = on(approach=True)
+    wf = WallFollower([LEFT, RIGHT], params)
+    command = wf.step(0.0, {"left": 2.8, "right": INF})  # found, too far (e)
+    command = wf.step(0.1, {"left": 2.8, "right": INF})
+    assert wf.state.behaviour == "approach"
+    assert command == Command(P.fast_linear, P.far_angular)  # not (e)'s stop and turn
+    command = wf.step(0.2, {"left": INF, "right": INF})  # lost at range: straight on
+    assert command == Command(P.fast_linear, 0.0)
+    paper = WallFollower([LEFT, RIGHT], P)
+    paper.step(0.0, {"left": 2.8, "right": INF})
+    assert paper.step(0.1, {"left": 2.8, "right": INF}) == Command(0.0, P.angular)
+
+
+# --------------------------------------------------------------------------- give way
+
+def test_give_way_stops_for_something_moving_on_the_right_then_goes_on():
+    params = on(give_way=True)
+    wf = following("left", params)
+    t, reading = 0.1, 0.8
+    for _ in range(10):  # something closing in on the right: wait
+        command = wf.step(t, {"left": 1.0, "right": reading})
+        assert command == Command(0.0, 0.0) and wf.state.behaviour == "give_way"
+        t, reading = t + DT, reading - 0.03
+    for _ in range(12):  # it stopped there: a wall, not a robot; go on after a second
+        command = wf.step(t, {"left": 1.0, "right": reading})
+        t += DT
+    assert wf.state.behaviour == "band"
+    command = wf.step(t, {"left": 1.0, "right": reading})
+    assert wf.state.behaviour == "band"  # and not again for the same thing
+
+
+def test_give_way_ignores_the_left_and_the_tracked_sonar():
+    wf = following("right", on(give_way=True))
+    wf.step(0.1, {"right": 0.8, "left": 0.5})
+    assert wf.state.behaviour != "give_way"
+
+
+def test_the_paper_layer_f_is_unchanged_below_the_beyond_layers():
+    wf = following("left", P, sonars=(LEFT, RIGHT))
+    assert wf.step(0.1, {"left": INF, "right": INF}) == Command(P.fast_linear,
+                                                               P.corner_angular)
+    assert wf.state.behaviour == OutOfRange.name
