@@ -44,7 +44,7 @@ from common.session import (
     wait_for_status,
 )
 from lab.metrics import Limits, Trajectory, episode_metrics
-from robot.controller import load_params
+from robot.controller import FOLLOW_CHOICES, load_params
 
 DEFAULT_MAP = "maps/dd.yaml"
 
@@ -198,6 +198,14 @@ class Processes:
 def add_arguments(parser) -> None:
     parser.add_argument("--map", default=DEFAULT_MAP, help="map file (default %(default)s)")
     parser.add_argument("--robots", type=int, default=2, help="robot count (default 2)")
+    parser.add_argument("--params", default=None, metavar="FILE",
+                        help="the robots' wall follower parameters (e.g. "
+                        "robot/params/wall_follower_extended.yaml)")
+    parser.add_argument("--description", default=None, metavar="FILE",
+                        help="the robots' description (e.g. "
+                        "common/descriptions/front_sonar.yaml)")
+    parser.add_argument("--follow", choices=FOLLOW_CHOICES, default=None,
+                        help="the wall the robots follow (default: the params file's)")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="simulated seconds to run (default: until Ctrl-C)")
     parser.add_argument("--seed", type=int, default=0)
@@ -211,6 +219,15 @@ def add_arguments(parser) -> None:
     # Zenoh's flags go to the server; the robots and the viewer connect to its first
     # listen endpoint (by default a free port on 127.0.0.1)
     add_zenoh_arguments(parser, default_mode="router")
+
+
+def _robot_flags(args) -> list[str]:
+    flags = []
+    for flag, value in (("--params", args.params), ("--description", args.description),
+                        ("--follow", args.follow)):
+        if value is not None:
+            flags += [flag, str(value)]
+    return flags
 
 
 def _validate(args) -> tuple[Path, WorldMap]:
@@ -227,7 +244,7 @@ def _validate(args) -> tuple[Path, WorldMap]:
 
 def run(args) -> int:
     map_path, world_map = _validate(args)
-    description, params = load_description(), load_params()
+    description, params = load_description(args.description), load_params(args.params)
     limits = Limits.for_params(params, min(s.max_range for s in description.sensors))
     listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
     endpoint = listen[0].replace("/0.0.0.0:", "/127.0.0.1:").replace("/[::]:", "/[::1]:")
@@ -247,7 +264,7 @@ def run(args) -> int:
         for i, robot_id in enumerate(robot_ids):
             children.start(robot_id, ["robot", "--id", robot_id, "-e", endpoint,
                                       "--seed", str(args.seed * 1000 + i),
-                                      "--prefix", args.prefix])
+                                      "--prefix", args.prefix, *_robot_flags(args)])
         if not args.headless:
             children.start("viewer", ["view", "-e", endpoint, "--http", args.http,
                                       "--prefix", args.prefix])

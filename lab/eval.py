@@ -42,9 +42,9 @@ from lab.episodes import (
     run_zenoh_robots,
     start_pose,
 )
-from lab.metrics import FOLLOW_CHOICES, Limits, Trajectory, episode_metrics, summarize
-from robot.controller import load_params, with_follow
-from server.faults import FORM, parse_fault
+from lab.metrics import Limits, Trajectory, episode_metrics, summarize
+from robot.controller import FOLLOW_CHOICES, load_params, with_follow
+from server.faults import parse_fault
 
 EPISODE_KEYS = ("seed", "start", "success", "collisions", "found_wall_at", "wall",
                 "time_in_band", "time_in_limits", "mean_abs_error", "tracking_losses", "laps",
@@ -347,7 +347,8 @@ def format_table(episodes, summary: dict, robots: bool = False) -> str:
         f"distance {_fmt(s['median_distance_travelled'], '.0f', unit=' m')}")
     extra = []
     if robots:
-        extra.append(f"{s['robots_per_episode']} robots an episode: every robot counted")
+        extra.append(f"{s['robots_per_episode']} robots an episode: the {s['episodes']} "
+                     "'episodes' above are robot runs, every robot counted")
     if s.get("on_obstacle"):
         extra.append(f"{s['on_obstacle']} following an obstacle")
     if s.get("as_asked_rate") is not None:

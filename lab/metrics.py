@@ -31,7 +31,7 @@ from typing import Sequence
 import numpy as np
 import shapely
 
-from robot.controller import FOLLOW_CHOICES, ControllerParams, Thresholds
+from robot.controller import ControllerParams, Thresholds
 from server.geometry import point_segment_distances
 
 CHUNK_ELEMENTS = 1 << 20  # points x segments per distance block (a few 8 MB arrays)

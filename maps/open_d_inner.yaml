@@ -1,6 +1,6 @@
-# Open floor, the inner variant: the same D alone in a 40 x 40 m arena, starts 5-10 m from
-# it: the only wall a robot can reach from a start is the D, which it must go round
-# (the arena's walls are at least 14 m from every start; see README.md).
+# Open floor, the inner variant: the same D alone in the middle of a 40 x 40 m arena. Starts
+# anywhere 0-14 m from the D, the arena's walls 8 m beyond the farthest: from most starts no
+# wall is in sonar range, and a robot that misses the D drives on to the arena (README.md).
 name: open_d_inner
 arena: {xmin: 0.0, ymin: 0.0, xmax: 40.0, ymax: 40.0}
 spawn: {x: 12.0, y: 20.0, theta: 1.5708}

@@ -5,18 +5,22 @@ speak only in the situations the paper names as its limits; ``ALL_LAYERS`` is th
 stack, highest priority first. ``WallFollower`` leaves out a layer whose parameter is off,
 so the paper's defaults run exactly the paper's layers.
 
+    failover  (``check_sensors``)  the tracked sonar died (robot/senses.py): follow with a
+                                   healthy one, turning round first if it sees nothing
     avoid     (``avoid``)          an obstacle ahead, seen by a sonar that looks ahead: turn
                                    away from the wall side until the way is clear; the
                                    paper's layers then follow the obstacle's side and come
                                    back to the wall behind it
-    failover  (``check_sensors``)  the tracked sonar died (robot/senses.py): follow with a
-                                   healthy one, turning round first if it sees nothing
+    give_way  (``give_way``)       something close on the right that moves: stop, let it by
     leave     (``follow``: outer / inner)  the wall turns the wrong way: turn away from it,
                                    cross, and search for the other one
-    choose_side (``follow``: left / right)  searching, only the other side sees a wall:
-                                   turn on the spot until the side asked for has it
     approach  (``approach``)       a wall too far, or lost at range: drive towards it
     corner    (``corner``)         out of range just after the wall was near: a tight swing
+    choose_side (``follow``: left / right)  searching, only the other side sees a wall:
+                                   turn on the spot until the side asked for has it
+
+(``guard``, the first layer beyond the paper, lives in robot/controller.py with the paper's:
+robot/params/wall_follower_guarded.yaml predates this module.) robot/README.md has the table.
 """
 
 from __future__ import annotations
