@@ -74,7 +74,10 @@ class Avoid(Beyond):
     side whose sonar reads too close is never chosen while the other is clear), slowing
     down as it comes nearer, and keep turning that way until the way is clear. Squeezed,
     with both side sonars too close: turn on the spot, or creep straight on once the way
-    ahead is clear. The paper's layers then follow the obstacle's side and come back."""
+    ahead is clear. The paper's layers then follow the obstacle's side and come back.
+    Searching with a side sonar too close: turn away from it on the spot before anything
+    drives on (the paper's found_wall would, at fast linear). Blocked (robot/senses.py:
+    sonars frozen while the robot is told to move): back off slowly."""
 
     name, switch = "avoid", "avoid"
 
@@ -85,6 +88,10 @@ class Avoid(Beyond):
         ahead = _nearest_return(percept, fronts)
         blocked = ahead is not None and ahead[0] < p.avoid_distance
         cramped = {percept.sonars[n].side for n in sides if _too_close(percept, n)}
+        if percept.monitor is not None and percept.monitor.blocked:
+            return Proposal(self.name, Command(-p.search_start_linear, 0.0))
+        if not blocked and state.mode is Mode.SEARCHING and len(cramped) == 1:
+            return Proposal(self.name, Command(0.0, -next(iter(cramped)) * p.angular))
         if not blocked:
             if fronts and cramped == {1, -1}:  # squeezed, the way ahead clear: creep out
                 return Proposal(self.name, Command(p.search_start_linear, 0.0))

@@ -483,7 +483,7 @@ class WallFollower:
                 sx, sy, total = state.path_sum
                 state.path_sum = (sx + state.x * abs(step), sy + state.y * abs(step),
                                   total + abs(step))
-            self.monitor.update(time, state.heading, readings)
+            self.monitor.update(time, state.heading, readings, state.odometer)
             readings = self.monitor.view(readings)
         percept = Percept(time, dt, readings, state, self.sonars, self.thresholds,
                           self.monitor, self.trackable)

@@ -9,6 +9,10 @@ wall that never moves. ``SonarMonitor`` notices both from the readings alone:
   radians: a real echo changes when the sonar sweeps round. (Driving straight beside a
   straight wall can give the same value for ever, so turning is what it takes to tell.)
 
+When two sonars or more freeze together, with the robot turning or driving on
+(``BLOCKED_DRIVE`` metres), the sonars are not at fault: the robot is not moving, it is
+**blocked** against something (``blocked``), and no sonar is called dead for it.
+
 A dead sonar reads ``None`` in the monitor's view, and comes back to life as soon as it
 answers again with a value that changes. ``median`` filtering (the last three readings of
 each sonar) removes a single lost echo (+inf) or a single outlier at the price of a tenth of
@@ -23,6 +27,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 SILENT, STUCK = "silent", "stuck"
+BLOCKED_DRIVE = 0.3  # m commanded with two sonars frozen: the robot is blocked
 
 
 @dataclass
@@ -30,6 +35,7 @@ class SonarHealth:
     value: float | None = None       # the last reading that came
     since: float | None = None       # when it came (the last change for finite readings)
     heading_then: float = 0.0        # the robot's heading when the value first came
+    odometer_then: float = 0.0       # ... and its odometer
     quiet_since: float | None = None  # since when no reading came (None: it answers)
     dead: str | None = None          # SILENT, STUCK or None
     recent: deque = field(default_factory=lambda: deque(maxlen=3))
@@ -42,9 +48,11 @@ class SonarMonitor:
                  median: bool):
         self.dead_after, self.stuck_turn, self.median = dead_after, stuck_turn, median
         self.health = {name: SonarHealth() for name in names}
+        self.blocked = False
 
-    def update(self, time: float, heading: float,
-               readings: Mapping[str, float | None]) -> None:
+    def update(self, time: float, heading: float, readings: Mapping[str, float | None],
+               odometer: float = 0.0) -> None:
+        frozen, driven = [], []
         for name, health in self.health.items():
             value = readings.get(name)
             if value is None or math.isnan(value):
@@ -56,10 +64,22 @@ class SonarMonitor:
             health.quiet_since = None
             health.recent.append(value)
             if value != health.value or not math.isfinite(value):
-                health.value, health.since, health.heading_then = value, time, heading
-                health.dead = None
-            elif abs(heading - health.heading_then) >= self.stuck_turn:
-                health.dead = STUCK
+                health.value, health.since = value, time
+                health.heading_then, health.odometer_then = heading, odometer
+                if health.dead == STUCK:
+                    health.dead = None
+                if health.dead == SILENT:
+                    health.dead = None
+                continue
+            turned = abs(heading - health.heading_then) >= self.stuck_turn
+            if turned or odometer - health.odometer_then >= BLOCKED_DRIVE:
+                driven.append(name)
+                if turned:
+                    frozen.append(name)
+        self.blocked = len(driven) >= 2
+        if not self.blocked:
+            for name in frozen:
+                self.health[name].dead = STUCK
 
     def dead(self, name: str) -> str | None:
         health = self.health.get(name)

@@ -128,10 +128,32 @@ def test_avoid_keeps_the_way_it_turns_and_never_into_a_side_too_close():
 
 
 def test_avoid_creeps_out_when_squeezed_with_the_way_ahead_clear():
-    wf = following("left", on(avoid=True, guard=True), reading=-INF)
+    wf = following("left", on(avoid=True, guard=True), reading=0.5)
     command = run(wf, {"left": -INF, "right": -INF, "front": INF}, start=0.1)
     assert wf.state.behaviour == "avoid"
     assert command == Command(P.search_start_linear, 0.0)
+
+
+def test_avoid_turns_on_the_spot_before_finding_a_wall_too_close():
+    wf = WallFollower([LEFT, RIGHT, FRONT], on(avoid=True))
+    command = wf.step(0.0, {"left": -INF, "right": INF, "front": INF})
+    assert wf.state.mode is Mode.SEARCHING and wf.state.behaviour == "avoid"
+    assert command == Command(0.0, -P.angular)  # away from the left, without driving on
+    wf.step(0.1, {"left": 0.5, "right": INF, "front": INF})
+    assert wf.state.tracked == "left"
+
+
+def test_a_blocked_robot_backs_off():
+    monitor = SonarMonitor(["left", "right", "front"], dead_after=1.0, stuck_turn=0.5,
+                           median=False)
+    frozen = {"left": 0.8, "right": 1.6, "front": INF}
+    for i in range(10):  # told to drive 0.4 m, but nothing it sees moves
+        monitor.update(i * DT, 0.0, frozen, odometer=0.04 * i)
+    assert monitor.blocked and monitor.healthy("left") and monitor.healthy("right")
+    wf = following("left", on(avoid=True, check_sensors=True))
+    for i in range(12):
+        command = wf.step(0.1 + i * DT, frozen)
+    assert wf.state.behaviour == "avoid" and command == Command(-P.search_start_linear, 0.0)
 
 
 def test_avoid_never_tracks_a_sonar_that_looks_ahead():

@@ -205,3 +205,24 @@ def test_eval_counts_every_robot_and_reports_the_wall_asked_for(tmp_path):
         assert episode["wall_kind"] in ("outer", "inner")
     assert report["summary"]["as_asked_rate"] == 1.0
     assert "2 robots an episode" in run.stdout
+
+
+@pytest.mark.system
+def test_the_extended_controller_is_the_same_in_process_and_over_zenoh(tmp_path):
+    """Its odometry integrates its own commands, so lockstep keeps runs bit for bit equal."""
+    world_map = MAPS / "dd_obstacles.yaml"
+    params = load_params("robot/params/wall_follower_extended.yaml")
+    description = MAPS.parent / "common" / "descriptions" / "front_sonar.yaml"
+    faults = ["*:left:silent@20"]
+    server = LockstepServer(world_map, free_endpoint(), tmp_path / "server.log", faults, None)
+    try:
+        for seed in (2, 9):
+            spec = EpisodeSpec(0, seed, 45.0)
+            inproc = run_inproc(spec, load_map(world_map), load_description(description), params,
+                                [parse_fault(f) for f in faults])
+            over_zenoh = run_zenoh(spec, server, tmp_path / f"r{seed}.log", description,
+                                   MAPS.parent / "robot" / "params" /
+                                   "wall_follower_extended.yaml")
+            same_run(inproc, over_zenoh)
+    finally:
+        server.close()
