@@ -50,6 +50,7 @@ from robot.controller import (
 )
 
 LEAVE_TURN, LEAVE_CROSS, TURN_ROUND = "leave_turn", "leave_cross", "turn_round"
+CHOOSE = "choose_side"
 CROSS_CLEAR = 1.0  # m: crossing, walls seen before this far are the one left behind
 
 
@@ -195,15 +196,6 @@ class Leave(Beyond):
                 turn = math.copysign(min(p.angular, abs(error) / max(percept.dt, 0.1)), error)
                 return Proposal(self.name, Command(0.0, turn))
             return Proposal(self.name, Command(p.fast_linear, 0.0), task=LEAVE_CROSS)
-        if state.task == LEAVE_CROSS:
-            sides = [n for n, sonar in percept.sonars.items() if not sonar.front]
-            gone = state.odometer - state.task_odometer
-            arrived = gone > CROSS_CLEAR and any(
-                reading <= percept.thresholds[name].max_range
-                for reading, name in _hits(percept, sides))
-            if gone < p.cross_distance and not arrived:
-                return Proposal(self.name, Command(p.fast_linear, 0.0))
-            return Proposal("search", Command(p.fast_linear, 0.0), task="")
         return None
 
     def _judge(self, percept: Percept) -> Proposal | None:
@@ -225,6 +217,31 @@ class Leave(Beyond):
                         target=state.heading + _wrap(middle - state.heading))
 
 
+class Cross(Beyond):
+    """The second half of ``leave``, below ``avoid``: drive straight across from the wall
+    left behind until a side sonar has a wall within maxRange (once ``CROSS_CLEAR`` m
+    away) or ``cross_distance`` m are run, then search."""
+
+    name = "leave"
+
+    @classmethod
+    def enabled(cls, params: ControllerParams) -> bool:
+        return Leave.enabled(params)
+
+    def propose(self, percept: Percept) -> Proposal | None:
+        state, p = percept.state, self.params
+        if state.task != LEAVE_CROSS or state.mode is not Mode.SEARCHING:
+            return None
+        sides = [n for n, sonar in percept.sonars.items() if not sonar.front]
+        gone = state.odometer - state.task_odometer
+        arrived = gone > CROSS_CLEAR and any(
+            reading <= percept.thresholds[name].max_range
+            for reading, name in _hits(percept, sides))
+        if gone < p.cross_distance and not arrived:
+            return Proposal(self.name, Command(p.fast_linear, 0.0))
+        return Proposal("search", Command(p.fast_linear, 0.0), task="")
+
+
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
@@ -238,8 +255,10 @@ def _hits(percept: Percept, names):
 
 class ChooseSide(Beyond):
     """``follow: left`` or ``right``, searching: the side asked for sees nothing but the
-    other does: turn on the spot towards the other side's wall, which comes round to the
-    side asked for (FoundWall then tracks it: only that side's sonars are trackable)."""
+    other does: turn on the spot towards the other side's wall, and keep turning (the wall
+    passes the blind sector ahead on its way) until the side asked for has it; FoundWall
+    then tracks it (only that side's sonars are trackable). A whole turn for nothing:
+    give up turning and search on."""
 
     name = "choose_side"
 
@@ -248,7 +267,16 @@ class ChooseSide(Beyond):
         return params.follow in ("left", "right")
 
     def propose(self, percept: Percept) -> Proposal | None:
-        if percept.state.mode is not Mode.SEARCHING:
+        state, p = percept.state, self.params
+        if state.mode is not Mode.SEARCHING:
+            return None
+        if _nearest_return(percept, percept.trackable or ()) is not None:
+            return None  # the side asked for has a wall: found_wall takes it
+        if state.task == CHOOSE and state.behaviour == self.name:
+            if abs(state.heading - state.task_heading) > 2 * math.pi:
+                return Proposal("search", Command(p.search_start_linear, 0.0), task="")
+            return Proposal(self.name, Command(0.0, state.task_side * p.angular))
+        if state.task is not None:
             return None
         others = [name for name, sonar in percept.sonars.items()
                   if not sonar.front and name not in (percept.trackable or ())]
@@ -256,7 +284,7 @@ class ChooseSide(Beyond):
         if nearest is None:
             return None
         side = percept.sonars[nearest[1]].side
-        return Proposal(self.name, Command(0.0, side * self.params.angular))
+        return Proposal(self.name, Command(0.0, side * p.angular), task=CHOOSE)
 
 
 class Approach(Beyond):
@@ -344,9 +372,10 @@ STILL, STILL_FOR = 0.02, 1.0  # m, s: a range that moves less in that time is a 
 
 
 ALL_LAYERS: tuple[type[Behaviour], ...] = (  # highest priority first
-    Failover, Avoid, Guard, GiveWay, Leave, TooClose, Close, Band, Far, Lost, Approach, TooFar, Corner,
-    OutOfRange, FoundWall, ChooseSide, Search)
+    Failover, ChooseSide, Leave, Avoid, Guard, GiveWay, Cross, TooClose, Close, Band, Far,
+    Lost, Approach, TooFar, Corner, OutOfRange, FoundWall, Search)
 
 assert [layer for layer in ALL_LAYERS if not issubclass(layer, Beyond)] == list(LAYERS)
 
-__all__ = ["ALL_LAYERS", "Avoid", "Failover", "Leave", "ChooseSide"]
+__all__ = ["ALL_LAYERS", "Avoid", "Failover", "Leave", "Cross", "ChooseSide", "GiveWay",
+           "Approach", "Corner"]

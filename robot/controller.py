@@ -496,6 +496,7 @@ class WallFollower:
         if winner.track is not None:
             state.mode, state.tracked = Mode.FOLLOWING, winner.track
             state.turned, state.wall_kind, state.path_sum = 0.0, None, (0.0, 0.0, 0.0)
+            state.task = None  # a new wall: no manoeuvre carries over
             if state.wall_found_at is None:
                 state.wall_found_at = percept.time
         elif winner.give_up:

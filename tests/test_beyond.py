@@ -16,6 +16,7 @@ from robot.beyond import (
     Avoid,
     ChooseSide,
     Corner,
+    Cross,
     Failover,
     GiveWay,
     Leave,
@@ -72,23 +73,23 @@ def test_the_papers_defaults_run_the_papers_layers_only():
     assert wf.monitor is None and not wf.extended
 
 
-@pytest.mark.parametrize("switch, layer", [
-    ({"avoid": True}, Avoid), ({"check_sensors": True}, Failover),
-    ({"follow": "outer"}, Leave), ({"follow": "inner"}, Leave),
-    ({"follow": "left"}, ChooseSide), ({"follow": "right"}, ChooseSide),
-    ({"corner": True}, Corner), ({"approach": True}, Approach), ({"give_way": True}, GiveWay),
+@pytest.mark.parametrize("switch, added", [
+    ({"avoid": True}, [Avoid]), ({"check_sensors": True}, [Failover]),
+    ({"follow": "outer"}, [Leave, Cross]), ({"follow": "inner"}, [Leave, Cross]),
+    ({"follow": "left"}, [ChooseSide]), ({"follow": "right"}, [ChooseSide]),
+    ({"corner": True}, [Corner]), ({"approach": True}, [Approach]),
+    ({"give_way": True}, [GiveWay]),
 ])
-def test_each_layer_is_switched_on_by_its_own_parameter(switch, layer):
+def test_each_layer_is_switched_on_by_its_own_parameter(switch, added):
     layers = [type(x) for x in WallFollower([LEFT, RIGHT], on(**switch)).layers]
-    assert layer in layers
-    assert [x for x in layers if x not in LAYERS] == [layer]
+    assert [x for x in layers if x not in LAYERS] == added
     assert layers == [x for x in ALL_LAYERS if x in layers]  # in the stack's order
 
 
 def test_the_extended_file_switches_every_layer_on_and_each_can_go_off(tmp_path):
     layers = [type(x) for x in WallFollower([LEFT, RIGHT], EXTENDED).layers]
     # follow: any in the file, so neither Leave nor ChooseSide (--follow brings one)
-    assert set(ALL_LAYERS) - set(layers) == {Leave, ChooseSide}
+    assert set(ALL_LAYERS) - set(layers) == {Leave, Cross, ChooseSide}
     assert Leave in [type(x) for x in WallFollower([LEFT], with_follow(EXTENDED, "inner")).layers]
     text = open("robot/params/wall_follower_extended.yaml").read()
     for switch, layer in (("avoid", Avoid), ("check_sensors", Failover), ("corner", Corner),

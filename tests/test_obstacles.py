@@ -88,3 +88,25 @@ def test_the_extended_robot_passes_obstacles_it_was_not_tuned_on(tmp_path, base,
         m = judge(record, world)
         assert m.collisions == 0 and not m.on_obstacle, (episode, m)
         assert m.success, (episode, m)
+
+
+def test_render_names_the_image_walls_after_the_vector_walls(tmp_path):
+    from lab.cli import main
+
+    out = tmp_path / "rendered.yaml"
+    assert main(["map", "render", str(MAPS / "dd_obstacles.yaml"), str(out)]) == 0
+    assert load_map(out).wall_names == load_map(MAPS / "dd_obstacles_image.yaml").wall_names
+    plain = tmp_path / "plain.yaml"  # walls without names of their own: no wall_names key
+    assert main(["map", "render", str(MAPS / "dd.yaml"), str(plain)]) == 0
+    assert "wall_names" not in plain.read_text()
+
+
+def test_map_obstacles_command(tmp_path, capsys):
+    from lab.cli import main
+
+    out = tmp_path / "layout.yaml"
+    assert main(["map", "obstacles", str(MAPS / "d.yaml"), str(out), "--count", "3",
+                 "--seed", "9"]) == 0
+    assert sum(is_obstacle(n) for n in load_map(out).wall_names) == 3
+    assert main(["map", "obstacles", str(MAPS / "d.yaml"), str(out), "--count", "0"]) == 2
+    assert "--count" in capsys.readouterr().err
