@@ -17,7 +17,7 @@ from common.session import Stopped
 # name -> (module, help); each module has add_arguments(parser) and run(args) -> int
 COMMANDS = {
     "server": ("server.node", "run the simulator server (owns the world)"),
-    "robot": ("robot.node", "run one robot client (the paper's wall follower)"),
+    "robot": ("robot.node", "run robot clients (the paper's wall follower); --count N: a fleet"),
     "view": ("viewer.node", "watch a simulation in the browser (or --snapshot a PNG)"),
     "demo": ("lab.demo", "start a server and N robots, watch them, summarise"),
     "eval": ("lab.eval", "measure the wall follower over many random starts"),

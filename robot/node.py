@@ -1,40 +1,21 @@
-"""``wallsim robot``: one robot client running the wall follower over Zenoh.
+"""``wallsim robot``: robot clients running the wall follower over Zenoh.
 
-It spawns its body through ``P/robots/spawn``, declares ``P/alive/robots/<id>`` (so a dead
-client leaves no ghost), and runs the controller on the latest sonar readings: readings land
-in a tiny callback that only stores them, and the loop steps once per sensor tick on
-whatever is newest, so a slow step never works through a backlog.
+One robot by default; ``--count N`` runs a fleet of N in this process over one Zenoh
+session (robot/fleet.py), each a full protocol client with its own body, keys and
+liveliness token. Each spawns its body through ``P/robots/spawn``, declares
+``P/alive/robots/<id>`` (so a dead client leaves no ghost), and steps its controller once
+per sensor tick on the newest readings, so a slow step never works through a backlog.
 """
 
 from __future__ import annotations
 
 import logging
-import math
-import threading
-import time
-from dataclasses import dataclass
-
-import msgspec
-import zenoh
 
 from common import keys
+from common.args import add_region_arguments, check_positive, region_from_args
 from common.description import load_description
 from common.errors import WallsimError
-from common.args import add_region_arguments, region_from_args
-from common.logs import RateLimitedLog, setup_logging
-from common.messages import (
-    DeleteRequest,
-    Error,
-    Range,
-    Region,
-    RobotDescription,
-    RobotState,
-    Spawned,
-    SpawnRequest,
-    Twist,
-    decode,
-    encode,
-)
+from common.logs import setup_logging
 from common.session import (
     DEFAULT_ENDPOINT,
     Stopped,
@@ -44,251 +25,74 @@ from common.session import (
     stop_on_signals,
 )
 from robot.controller import load_params
-from robot.pilot import Pilot
+from robot.fleet import Fleet, FleetOptions
 
 log = logging.getLogger("wallsim.robot")
 
-SIBLING_GRACE = 0.05  # wall s to wait for the other sonars of the same tick
-STATE_PERIOD = 1.0    # simulated s between state heartbeats
+MAX_FLEET = 10_000
 
 
-class SpawnRefused(WallsimError):
-    pass
-
-
-class LatestReadings:
-    """The newest Range of each sonar; filled by a Zenoh callback, read by the loop."""
-
-    def __init__(self):
-        self._lock = threading.Lock()
-        self._latest: dict[str, Range] = {}
-        self.arrived = threading.Event()
-        self.rejected = 0
-        self._log = RateLimitedLog(log)
-
-    def on_sample(self, sample: zenoh.Sample) -> None:
-        try:
-            reading = decode(sample.payload.to_bytes(), Range)
-        except msgspec.DecodeError as exc:
-            self.rejected += 1
-            self._log.warning("bad_range", f"dropped a bad Range on {sample.key_expr}: {exc}",
-                              self.rejected)
-            return
-        name = str(sample.key_expr).rsplit("/", 1)[-1]
-        with self._lock:
-            self._latest[name] = reading
-        self.arrived.set()
-
-    def snapshot(self) -> dict[str, Range]:
-        with self._lock:
-            return dict(self._latest)
-
-
-@dataclass
-class RobotOptions:
-    prefix: str = keys.DEFAULT_PREFIX
-    robot_id: str | None = None
-    region: Region | None = None
-    seed: int | None = None
-    spawn_timeout: float = 30.0
-    respawn_after: float = 3.0  # wall s without a reading before asking for the body again
-
-
-class RobotNode:
-    def __init__(self, session: zenoh.Session, description: RobotDescription, pilot: Pilot,
-                 options: RobotOptions):
-        self.session = session
-        self.description = description
-        self.pilot = pilot
-        self.options = options
-        self.prefix = options.prefix
-        self.robot_id: str | None = None
-        self.readings = LatestReadings()
-        self._periods = pilot.readings.periods
-        self._entities: list = []  # keep every declared entity referenced
-
-    # ------------------------------------------------------------------ life cycle
-    def spawn(self, stop: threading.Event) -> Spawned:
-        """Ask the server for a body, retrying until it answers (or refuses)."""
-        request = SpawnRequest(self.options.robot_id, self.description, self.options.region,
-                               None, self.options.seed)
-        deadline = time.monotonic() + self.options.spawn_timeout
-        while not stop.is_set():
-            for reply in self.session.get(keys.spawn_key(self.prefix), payload=encode(request),
-                                          timeout=2.0):
-                if reply.ok is not None:
-                    spawned = decode(reply.ok.payload.to_bytes(), Spawned)
-                    self._attach(spawned.id)
-                    return spawned
-                raise SpawnRefused("spawn", _error_text(reply.err.payload.to_bytes()))
-            if time.monotonic() > deadline:
-                raise WallsimError("spawn", f"no server answered on {keys.spawn_key(self.prefix)}"
-                                   f" within {self.options.spawn_timeout:g} s")
-            stop.wait(0.5)
-        raise Stopped()
-
-    def _attach(self, robot_id: str) -> None:
-        self.robot_id = robot_id
-        p = self.prefix
-        s = self.session
-        # the token comes last: once the server sees it, this robot can hear its sonars
-        block = zenoh.CongestionControl.BLOCK  # a lost answer would stall a lockstep tick
-        self._cmd = s.declare_publisher(keys.cmd_vel_key(p, robot_id), express=True,
-                                        congestion_control=block)
-        self._state = s.declare_publisher(keys.state_key(p, robot_id), congestion_control=block)
-        self._entities = [
-            s.declare_subscriber(keys.sonar_key(p, robot_id, "*"), self.readings.on_sample),
-            s.liveliness().declare_token(keys.alive_key(p, robot_id)),
-        ]
-
-    def run(self, stop: threading.Event) -> None:
-        """Step the controller on each new sensor tick until ``stop`` is set.
-
-        Silence for ``respawn_after`` seconds asks the server for the body again: a
-        restarted server has forgotten it (a server that still has it says "duplicate").
-        """
-        last_stamp = -math.inf
-        last_state, last_state_time = None, -math.inf
-        heard = time.monotonic()
-        while not stop.is_set():
-            if not self.readings.arrived.wait(0.1):
-                if time.monotonic() - heard > self.options.respawn_after:
-                    heard = time.monotonic()
-                    if self._respawn():
-                        last_stamp, last_state = -math.inf, None
-                continue
-            self.readings.arrived.clear()
-            heard = time.monotonic()
-            snapshot = self._wait_for_siblings(stop)
-            if not snapshot:
-                continue
-            stamp = max(r.stamp for r in snapshot.values())
-            if stamp < last_stamp - 1.0:  # the clock went back: a new world (reset server)
-                log.info("%s: simulated time went back to %.2f s: starting again",
-                         self.robot_id, stamp)
-                self.pilot.reset()
-                last_stamp, last_state = -math.inf, None
-            if stamp <= last_stamp:
-                continue
-            last_stamp = stamp
-            previous = self.pilot.state.behaviour
-            command = self.pilot.step(stamp, ((name, r.stamp, r.range)
-                                              for name, r in snapshot.items()))
-            seq = max(r.seq for r in snapshot.values() if r.stamp == stamp)
-            self._cmd.put(encode(Twist(command.linear, command.angular, seq)))
-            state = self.state_message(stamp)
-            if state.behaviour != previous:
-                log.info("%s: %s -> %s (tracking %s, zone %s)", self.robot_id, previous,
-                         state.behaviour, state.tracked_sonar, state.zone)
-            changed = last_state is None or (state.behaviour, state.tracked_sonar, state.zone) \
-                != (last_state.behaviour, last_state.tracked_sonar, last_state.zone)
-            if changed or stamp - last_state_time >= STATE_PERIOD:
-                self._state.put(encode(state))
-                last_state, last_state_time = state, stamp
-
-    def _respawn(self) -> bool:
-        """Ask for this robot's body again, under the same id; True if a new one was made."""
-        request = SpawnRequest(self.robot_id, self.description, self.options.region, None,
-                               self.options.seed)
-        try:
-            replies = list(self.session.get(keys.spawn_key(self.prefix),
-                                            payload=encode(request), timeout=1.0))
-        except zenoh.ZError:
-            return False
-        for reply in replies:
-            if reply.ok is None:
-                return False  # e.g. a duplicate id: the server still has the body
-            spawned = decode(reply.ok.payload.to_bytes(), Spawned)
-            self.pilot.reset()
-            log.info("%s: the server had lost the body: spawned again at (%.3f, %.3f, %.3f)",
-                     self.robot_id, spawned.pose.x, spawned.pose.y, spawned.pose.theta)
-            return True
-        return False
-
-    def _wait_for_siblings(self, stop: threading.Event) -> dict[str, Range]:
-        """The readings of the newest tick: wait briefly for the other sonars expected at it
-        (those that reported at their previous period; a silent one is not waited for)."""
-        deadline = time.monotonic() + SIBLING_GRACE
-        while True:
-            snapshot = self.readings.snapshot()
-            if not snapshot:
-                return snapshot
-            newest = max(r.stamp for r in snapshot.values())
-            complete = all(
-                (r := snapshot.get(name)) is not None and r.stamp == newest
-                for name, period in self._periods.items()
-                if name not in snapshot or newest - snapshot[name].stamp <= 1.5 * period)
-            left = deadline - time.monotonic()
-            if complete or left <= 0 or stop.is_set():
-                return snapshot
-            if self.readings.arrived.wait(left):
-                self.readings.arrived.clear()
-
-    def state_message(self, stamp: float) -> RobotState:
-        state = self.pilot.state
-        return RobotState(stamp, state.behaviour, state.tracked,
-                          state.zone.value if state.zone else None, state.mode.value)
-
-    def shutdown(self) -> None:
-        """Stop the body, delete it, drop the token; quick enough for a 2 s exit."""
-        if self.robot_id is None:
-            return
-        try:
-            self._cmd.put(encode(Twist(0.0, 0.0)))
-            for _ in self.session.get(keys.delete_key(self.prefix),
-                                      payload=encode(DeleteRequest(self.robot_id)), timeout=1.0):
-                break
-        except zenoh.ZError as exc:
-            log.warning("%s: could not delete the body: %s", self.robot_id, exc)
-        for entity in self._entities:
-            entity.undeclare()
-        self._entities = []
-
-
-def _error_text(payload: bytes) -> str:
-    try:
-        return decode(payload, Error).error
-    except msgspec.DecodeError:
-        return payload.decode("utf-8", "replace")
-
-
-# ---------------------------------------------------------------------- CLI
 def add_arguments(parser) -> None:
     parser.add_argument("--id", default=None, help="robot id (default: the server names it)")
+    parser.add_argument("--count", type=int, default=1, metavar="N",
+                        help="run N robots in this process, on one session (default 1)")
+    parser.add_argument("--id-prefix", default=None, metavar="P",
+                        help="with --count: name the robots P0, P1, ... (default: the server "
+                        "names them)")
     parser.add_argument("--description", default=None, metavar="FILE",
                         help="robot description YAML (default: the shipped default robot)")
     parser.add_argument("--params", default=None, metavar="FILE",
                         help="wall follower parameters YAML (default: the shipped defaults)")
     add_region_arguments(parser)
-    parser.add_argument("--seed", type=int, default=None, help="start pose seed")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="start pose seed (with --count: robot i gets seed + i)")
     parser.add_argument("--prefix", default=keys.DEFAULT_PREFIX)
     parser.add_argument("--spawn-timeout", type=float, default=30.0, metavar="S",
                         help="wall seconds to wait for a server (default %(default)s)")
     add_zenoh_arguments(parser, default_mode="client", default_connect=[DEFAULT_ENDPOINT])
 
 
+def fleet_options(args) -> FleetOptions:
+    """The robots this command runs, from its flags (one-line errors for bad ones)."""
+    if not 1 <= args.count <= MAX_FLEET:
+        raise WallsimError("--count", f"expected 1 to {MAX_FLEET}, got {args.count}")
+    if args.id is not None and args.count > 1:
+        raise WallsimError("--id", "names one robot: with --count use --id-prefix")
+    if args.id is not None and not keys.valid_robot_id(args.id):
+        raise WallsimError("--id", f"invalid robot id {args.id[:100]!r}")
+    if args.id_prefix is not None:
+        last = f"{args.id_prefix}{args.count - 1}"
+        if not keys.valid_robot_id(last):
+            raise WallsimError("--id-prefix", f"{args.id_prefix[:100]!r} does not make valid "
+                               f"robot ids (e.g. {last[:100]!r})")
+        ids = [f"{args.id_prefix}{i}" for i in range(args.count)]
+    else:
+        ids = [args.id] if args.count == 1 else [None] * args.count
+    if args.seed is not None and not 0 <= args.seed < 2**63 - args.count:
+        raise WallsimError("--seed", f"expected an integer in [0, 2^63), got {args.seed}")
+    seeds = [None if args.seed is None else args.seed + i for i in range(args.count)]
+    check_positive(args.spawn_timeout, "--spawn-timeout")
+    return FleetOptions(args.prefix, ids, region_from_args(args), seeds, args.spawn_timeout)
+
+
 def run(args) -> int:
     setup_logging()
-    if args.id is not None and not keys.valid_robot_id(args.id):
-        raise WallsimError("--id", f"invalid robot id {args.id!r}")
+    options = fleet_options(args)
     description = load_description(args.description)
-    pilot = Pilot(description, load_params(args.params))
-    options = RobotOptions(args.prefix, args.id, region_from_args(args), args.seed,
-                           args.spawn_timeout)
+    params = load_params(args.params)
     stop = stop_on_signals()
-    node = None
+    fleet = None
     try:
-        with open_session(config_from_args(args), retry_for=args.spawn_timeout,
+        with open_session(config_from_args(args), retry_for=options.spawn_timeout,
                           stop=stop) as session:
-            node = RobotNode(session, description, pilot, options)
+            fleet = Fleet(session, description, params, options)
             try:
-                spawned = node.spawn(stop)
-                log.info("%s: spawned at (%.3f, %.3f, %.3f)", spawned.id, spawned.pose.x,
-                         spawned.pose.y, spawned.pose.theta)
-                node.run(stop)
+                fleet.spawn_all(stop)
+                fleet.run(stop)
             finally:
-                node.shutdown()
+                fleet.shutdown()
     except Stopped:
         pass
-    log.info("%s: stopped", node.robot_id if node else "robot")
+    names = ", ".join(fleet.robot_ids[:3]) if fleet and fleet.robot_ids else "robot"
+    log.info("%s%s: stopped", names, " ..." if fleet and len(fleet.robot_ids) > 3 else "")
     return 0

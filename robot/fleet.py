@@ -1,0 +1,361 @@
+"""Robot clients over Zenoh: one, or a fleet of N in one process, on one session.
+
+Each member is a full protocol client: its own body (a spawn query), its own keys
+(``cmd_vel``, ``state``, its sonars) and its own liveliness token, so a killed process
+leaves no ghost. One loop serves every member. Zenoh callbacks only append what arrived to
+an inbox (they run on Zenoh's own thread: ``indirect=False``, no Python thread per
+subscriber); the loop decodes, and steps a member's ``Pilot`` once per sensor tick on the
+newest readings, after a short grace for the other sonars of the same tick. Queries
+(spawn, re-spawn, delete) never block the loop: their replies land in the inbox too.
+"""
+
+from __future__ import annotations
+
+import heapq
+import logging
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import msgspec
+import zenoh
+
+from common import keys
+from common.errors import WallsimError
+from common.logs import Rejections
+from common.messages import (
+    DeleteRequest,
+    Error,
+    Range,
+    Region,
+    RobotDescription,
+    RobotState,
+    Spawned,
+    SpawnRequest,
+    Twist,
+    decode,
+    encode,
+)
+from common.session import Stopped
+from robot.controller import ControllerParams
+from robot.pilot import Pilot
+
+log = logging.getLogger("wallsim.robot")
+
+SIBLING_GRACE = 0.05  # wall s to wait for the other sonars of the same tick
+STATE_PERIOD = 1.0    # simulated s between state heartbeats
+SPAWN_QUERY_TIMEOUT = 2.0   # wall s for one spawn query
+SPAWN_RETRY_PAUSE = 0.5     # wall s between spawn queries nobody answered
+RESPAWN_QUERY_TIMEOUT = 1.0
+DELETE_TIMEOUT = 1.0        # wall s for the deletes at exit, all members together
+HOUSEKEEPING = 0.1          # wall s between checks for silent members
+
+
+class SpawnRefused(WallsimError):
+    pass
+
+
+@dataclass
+class FleetOptions:
+    prefix: str = keys.DEFAULT_PREFIX
+    robot_ids: list[str | None] = field(default_factory=lambda: [None])  # None: server names it
+    region: Region | None = None
+    seeds: list[int | None] = field(default_factory=lambda: [None])
+    spawn_timeout: float = 30.0
+    respawn_after: float = 3.0  # wall s without a reading before asking for the body again
+
+
+class Member:
+    """One robot of the fleet: what it asked for, its body's id, its pilot and its streams."""
+
+    def __init__(self, index: int, wanted_id: str | None, seed: int | None, pilot: Pilot):
+        self.index, self.wanted_id, self.seed, self.pilot = index, wanted_id, seed, pilot
+        self.robot_id: str | None = None
+        self.latest: dict[str, Range] = {}
+        self.entities: list = []            # keep every declared entity referenced
+        self.cmd: zenoh.Publisher | None = None
+        self.state_pub: zenoh.Publisher | None = None
+        self.heard = time.monotonic()       # wall time of the last reading (or the spawn)
+        self.last_stamp = -math.inf
+        self.last_state: RobotState | None = None
+        self.last_state_time = -math.inf
+        self.pending_since: float | None = None  # wall time a new tick began to arrive
+        self.asking = False                 # a spawn query is out
+
+    def forget(self) -> None:
+        """A new world (reset or restarted server): start from nothing."""
+        self.pilot.reset()
+        self.latest.clear()
+        self.last_stamp, self.last_state, self.last_state_time = -math.inf, None, -math.inf
+        self.pending_since = None
+
+
+class Fleet:
+    """``count`` wall followers on one session; ``spawn_all``, then ``run``, then ``shutdown``."""
+
+    def __init__(self, session: zenoh.Session, description: RobotDescription,
+                 params: ControllerParams | None, options: FleetOptions):
+        if len(options.seeds) != len(options.robot_ids):
+            raise ValueError("one seed (or None) per robot")
+        self.session, self.description, self.options = session, description, options
+        self.prefix = options.prefix
+        self.members = [Member(i, rid, seed, Pilot(description, params))
+                        for i, (rid, seed) in enumerate(zip(options.robot_ids, options.seeds))]
+        self.periods = self.members[0].pilot.readings.periods if self.members else {}
+        self.rejected = Rejections(log)
+        self._inbox: deque = deque()        # (kind, member, data) from Zenoh's threads
+        self._wake = threading.Event()
+        self._pending: set[int] = set()     # members with readings not yet acted on
+        self._timers: list[tuple[float, int, int]] = []  # (when, seq, member) sibling graces
+        self._timer_seq = 0
+        self.quiet = len(self.members) > 1  # a fleet logs each member's changes at DEBUG
+
+    @property
+    def robot_ids(self) -> list[str]:
+        return [m.robot_id for m in self.members if m.robot_id is not None]
+
+    # ------------------------------------------------------------------ queries
+    def _ask_for_body(self, member: Member, timeout: float) -> None:
+        """A spawn query that never blocks: its reply (or its absence) lands in the inbox."""
+        robot_id = member.robot_id or member.wanted_id
+        request = SpawnRequest(robot_id, self.description, self.options.region, None,
+                               member.seed)
+        answered = []
+
+        def on_reply(reply: zenoh.Reply) -> None:
+            answered.append(True)
+            if reply.ok is not None:
+                self._post("spawned", member, reply.ok.payload.to_bytes())
+            else:
+                self._post("refused", member, reply.err.payload.to_bytes())
+
+        def on_done() -> None:
+            if not answered:
+                self._post("unanswered", member, b"")
+
+        member.asking = True
+        self.session.get(keys.spawn_key(self.prefix), zenoh.handlers.Callback(
+            on_reply, on_done, indirect=False), payload=encode(request), timeout=timeout)
+
+    def _post(self, kind: str, member: Member, data: bytes) -> None:
+        self._inbox.append((kind, member, data))
+        self._wake.set()
+
+    def _on_sonar(self, member: Member):
+        def callback(sample: zenoh.Sample) -> None:
+            self._inbox.append(("sonar", member, (str(sample.key_expr),
+                                                  sample.payload.to_bytes())))
+            self._wake.set()
+        return zenoh.handlers.Callback(callback, indirect=False)
+
+    # ------------------------------------------------------------------ life cycle
+    def spawn_all(self, stop: threading.Event) -> None:
+        """Ask for every member's body at once; retry the unanswered until the timeout.
+        A refusal stops the fleet (``SpawnRefused``): the bodies already made are deleted
+        by ``shutdown``."""
+        deadline = time.monotonic() + self.options.spawn_timeout
+        waiting = {m.index for m in self.members}
+        retry_at: dict[int, float] = {}
+        for member in self.members:
+            self._ask_for_body(member, SPAWN_QUERY_TIMEOUT)
+        while waiting:
+            if stop.is_set():
+                raise Stopped()
+            now = time.monotonic()
+            for index, when in list(retry_at.items()):
+                if when <= now:
+                    del retry_at[index]
+                    self._ask_for_body(self.members[index], SPAWN_QUERY_TIMEOUT)
+            self._wake.wait(0.05)
+            self._wake.clear()
+            while self._inbox:
+                kind, member, data = self._inbox.popleft()
+                if member.index not in waiting:
+                    self._handle(kind, member, data)
+                elif kind == "spawned":
+                    spawned = decode(data, Spawned)
+                    self._attach(member, spawned.id)
+                    waiting.discard(member.index)
+                    if not self.quiet:
+                        log.info("%s: spawned at (%.3f, %.3f, %.3f)", spawned.id,
+                                 spawned.pose.x, spawned.pose.y, spawned.pose.theta)
+                elif kind == "refused":
+                    raise SpawnRefused("spawn", _error_text(data))
+                elif kind == "unanswered":
+                    if time.monotonic() > deadline:
+                        raise WallsimError("spawn", f"no server answered on "
+                                           f"{keys.spawn_key(self.prefix)} within "
+                                           f"{self.options.spawn_timeout:g} s")
+                    retry_at[member.index] = time.monotonic() + SPAWN_RETRY_PAUSE
+        if self.quiet:
+            log.info("fleet: %d robots spawned (%s ... %s)", len(self.members),
+                     self.members[0].robot_id, self.members[-1].robot_id)
+
+    def _attach(self, member: Member, robot_id: str) -> None:
+        member.robot_id = robot_id
+        member.asking = False
+        member.heard = time.monotonic()
+        p, s = self.prefix, self.session
+        # the token comes last: once the server sees it, this robot can hear its sonars
+        block = zenoh.CongestionControl.BLOCK  # a lost answer would stall a lockstep tick
+        member.cmd = s.declare_publisher(keys.cmd_vel_key(p, robot_id), express=True,
+                                         congestion_control=block)
+        member.state_pub = s.declare_publisher(keys.state_key(p, robot_id),
+                                               congestion_control=block)
+        member.entities = [
+            s.declare_subscriber(keys.sonar_key(p, robot_id, "*"), self._on_sonar(member)),
+            s.liveliness().declare_token(keys.alive_key(p, robot_id)),
+        ]
+
+    def run(self, stop: threading.Event) -> None:
+        """Step each member on each new sensor tick until ``stop`` is set.
+
+        A member silent for ``respawn_after`` seconds asks for its body again: a restarted
+        server has forgotten it (a server that still has it says "duplicate")."""
+        next_housekeeping = time.monotonic() + HOUSEKEEPING
+        while not stop.is_set():
+            now = time.monotonic()
+            wait = next_housekeeping - now
+            if self._timers:
+                wait = min(wait, self._timers[0][0] - now)
+            if wait > 0 and not self._inbox:
+                self._wake.wait(wait)
+            self._wake.clear()
+            self._drain()
+            now = time.monotonic()
+            while self._timers and self._timers[0][0] <= now:
+                _, _, index = heapq.heappop(self._timers)
+                self._pending.add(index)
+            for index in sorted(self._pending):
+                self._serve(self.members[index], now)
+            if now >= next_housekeeping:
+                next_housekeeping = now + HOUSEKEEPING
+                self._housekeeping(now)
+
+    def _drain(self) -> None:
+        while self._inbox:
+            self._handle(*self._inbox.popleft())
+
+    def _handle(self, kind: str, member: Member, data) -> None:
+        """One arrival for an attached member: a reading, or a re-spawn query's outcome."""
+        if kind == "sonar":
+            key, payload = data
+            try:
+                reading = decode(payload, Range)
+            except msgspec.DecodeError as exc:
+                self.rejected.count("bad_range", f"{key}: {str(exc)[:100]}")
+                return
+            member.latest[key.rsplit("/", 1)[-1]] = reading
+            member.heard = time.monotonic()
+            self._pending.add(member.index)
+        elif kind == "spawned":
+            member.asking = False
+            spawned = decode(data, Spawned)
+            member.forget()
+            log.info("%s: the server had lost the body: spawned again at "
+                     "(%.3f, %.3f, %.3f)", spawned.id, spawned.pose.x, spawned.pose.y,
+                     spawned.pose.theta)
+        else:  # refused (e.g. a duplicate: the server still has the body) or unanswered
+            member.asking = False
+
+    def _housekeeping(self, now: float) -> None:
+        for member in self.members:
+            if (member.robot_id is not None and not member.asking
+                    and now - member.heard > self.options.respawn_after):
+                member.heard = now
+                try:
+                    self._ask_for_body(member, RESPAWN_QUERY_TIMEOUT)
+                except zenoh.ZError:
+                    member.asking = False
+
+    def _serve(self, member: Member, now: float) -> None:
+        """Step the member on its newest tick once that tick is complete (every sonar
+        expected at it has reported) or its grace is over."""
+        snapshot = member.latest
+        if not snapshot:
+            self._pending.discard(member.index)
+            return
+        newest = max(r.stamp for r in snapshot.values())
+        if newest <= member.last_stamp and not newest < member.last_stamp - 1.0:
+            self._pending.discard(member.index)
+            member.pending_since = None
+            return
+        complete = all(
+            (r := snapshot.get(name)) is not None and r.stamp == newest
+            for name, period in self.periods.items()
+            if name not in snapshot or newest - snapshot[name].stamp <= 1.5 * period)
+        if not complete:
+            if member.pending_since is None:
+                member.pending_since = now
+                self._timer_seq += 1
+                heapq.heappush(self._timers, (now + SIBLING_GRACE, self._timer_seq,
+                                              member.index))
+            if now - member.pending_since < SIBLING_GRACE:
+                self._pending.discard(member.index)  # the timer (or a sibling) brings it back
+                return
+        self._pending.discard(member.index)
+        member.pending_since = None
+        self._step(member, snapshot, newest)
+
+    def _step(self, member: Member, snapshot: dict[str, Range], stamp: float) -> None:
+        if stamp < member.last_stamp - 1.0:  # the clock went back: a new world (reset server)
+            log.info("%s: simulated time went back to %.2f s: starting again",
+                     member.robot_id, stamp)
+            readings = dict(snapshot)
+            member.forget()
+            member.latest.update(readings)
+        member.last_stamp = stamp
+        previous = member.pilot.state.behaviour
+        command = member.pilot.step(stamp, ((name, r.stamp, r.range)
+                                            for name, r in snapshot.items()))
+        seq = max(r.seq for r in snapshot.values() if r.stamp == stamp)
+        member.cmd.put(encode(Twist(command.linear, command.angular, seq)))
+        state = state_message(member.pilot, stamp)
+        if state.behaviour != previous:
+            (log.debug if self.quiet else log.info)(
+                "%s: %s -> %s (tracking %s, zone %s)", member.robot_id, previous,
+                state.behaviour, state.tracked_sonar, state.zone)
+        last = member.last_state
+        changed = last is None or (state.behaviour, state.tracked_sonar, state.zone) \
+            != (last.behaviour, last.tracked_sonar, last.zone)
+        if changed or stamp - member.last_state_time >= STATE_PERIOD:
+            member.state_pub.put(encode(state))
+            member.last_state, member.last_state_time = state, stamp
+
+    def shutdown(self) -> None:
+        """Stop every body, delete them (all at once, within ``DELETE_TIMEOUT``), drop the
+        tokens; quick enough for a 2 s exit."""
+        attached = [m for m in self.members if m.robot_id is not None and m.cmd is not None]
+        outstanding = threading.Semaphore(0)
+        for member in attached:
+            try:
+                member.cmd.put(encode(Twist(0.0, 0.0)))
+                self.session.get(keys.delete_key(self.prefix), zenoh.handlers.Callback(
+                    lambda reply: None, outstanding.release, indirect=False),
+                    payload=encode(DeleteRequest(member.robot_id)), timeout=DELETE_TIMEOUT)
+            except zenoh.ZError as exc:
+                log.warning("%s: could not delete the body: %s", member.robot_id, exc)
+                outstanding.release()
+        deadline = time.monotonic() + DELETE_TIMEOUT + 0.5
+        for _ in attached:
+            if not outstanding.acquire(timeout=max(0.0, deadline - time.monotonic())):
+                break
+        for member in self.members:
+            for entity in member.entities:
+                entity.undeclare()
+            member.entities = []
+
+
+def state_message(pilot: Pilot, stamp: float) -> RobotState:
+    state = pilot.state
+    return RobotState(stamp, state.behaviour, state.tracked,
+                      state.zone.value if state.zone else None, state.mode.value)
+
+
+def _error_text(payload: bytes) -> str:
+    try:
+        return decode(payload, Error).error[:200]
+    except msgspec.DecodeError:
+        return payload[:200].decode("utf-8", "replace")
