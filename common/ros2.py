@@ -17,6 +17,7 @@ supported: Humble's Range has no ``variance`` and Humble's rmw_zenoh sends no ty
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import os
@@ -228,6 +229,13 @@ def stamp(t: float) -> tuple[int, int]:
     return int(sec), int(nanosec)
 
 
+@functools.lru_cache(maxsize=4096)
+def _string_chunk(text: str) -> bytes:
+    """A CDR string (uint32 length with the NUL, bytes, NUL), for frame ids used again and again."""
+    data = text.encode("utf-8") + b"\x00"
+    return struct.pack("<I", len(data)) + data
+
+
 class _Cdr:
     """A little-endian XCDR1 writer: each primitive aligned to its size after the header."""
 
@@ -241,9 +249,8 @@ class _Cdr:
         self.buffer += struct.pack("<" + fmt, *values)
 
     def string(self, text: str) -> None:
-        data = text.encode("utf-8") + b"\x00"
-        self.put("I", 4, len(data))  # the length counts the NUL
-        self.buffer += data
+        self.buffer += bytes(-(len(self.buffer) - 4) % 4)
+        self.buffer += _string_chunk(text)  # the length counts the NUL
 
     def header(self, t: float, frame_id: str) -> None:
         self.put("iI", 4, *stamp(t))
@@ -258,17 +265,20 @@ class _Cdr:
 
 
 _ZERO_COVARIANCE = (0.0,) * 36
+_TIME = struct.Struct("<iI")
+_RANGE_TAIL = struct.Struct("<5f")
 
 
 def encode_range(t: float, frame_id: str, range_m: float, *, field_of_view: float,
                  min_range: float, max_range: float, radiation_type: int = ULTRASOUND,
                  variance: float = 0.0) -> bytes:
     """sensor_msgs/msg/Range (Jazzy: ends with ``variance``); ±inf ranges go through (REP-117)."""
-    cdr = _Cdr()
-    cdr.header(t, frame_id)
-    cdr.put("B", 1, radiation_type)
-    cdr.put("5f", 4, field_of_view, min_range, max_range, range_m, variance)
-    return cdr.finish()
+    # the hot path (one per reading): Header, uint8, padding to 4, then five float32
+    frame = _string_chunk(frame_id)
+    after = 8 + len(frame) + 1
+    return b"".join((CDR_HEADER, _TIME.pack(*stamp(t)), frame, bytes((radiation_type,)),
+                     bytes(-after % 4), _RANGE_TAIL.pack(field_of_view, min_range, max_range,
+                                                         range_m, variance)))
 
 
 def encode_laser_scan(t: float, frame_id: str, ranges: Iterable[float], *, angle_min: float,
@@ -290,17 +300,21 @@ def yaw_quaternion(theta: float) -> tuple[float, float, float, float]:
     return 0.0, 0.0, math.sin(theta / 2.0), math.cos(theta / 2.0)
 
 
+_ODOMETRY_TAIL = struct.Struct("<85d")  # pose (7), covariance (36), twist (6), covariance (36)
+
+
 def encode_odometry(t: float, child_frame_id: str, x: float, y: float, theta: float,
                     linear_x: float, angular_z: float, frame_id: str = MAP_FRAME) -> bytes:
     """nav_msgs/msg/Odometry: pose in ``frame_id``, twist in the body frame, zero covariances."""
-    cdr = _Cdr()
-    cdr.header(t, frame_id)
-    cdr.string(child_frame_id)
-    cdr.put("7d", 8, x, y, 0.0, *yaw_quaternion(theta))
-    cdr.put("36d", 8, *_ZERO_COVARIANCE)
-    cdr.put("6d", 8, linear_x, 0.0, 0.0, 0.0, 0.0, angular_z)
-    cdr.put("36d", 8, *_ZERO_COVARIANCE)
-    return cdr.finish()
+    # the hot path (one per robot and odometry tick): Header, string, padding to 8, 85 float64
+    frame, child = _string_chunk(frame_id), _string_chunk(child_frame_id)
+    pad_child = bytes(-(8 + len(frame)) % 4)
+    after = 8 + len(frame) + len(pad_child) + len(child)
+    return b"".join((CDR_HEADER, _TIME.pack(*stamp(t)), frame, pad_child, child,
+                     bytes(-after % 8),
+                     _ODOMETRY_TAIL.pack(x, y, 0.0, *yaw_quaternion(theta), *_ZERO_COVARIANCE,
+                                         linear_x, 0.0, 0.0, 0.0, 0.0, angular_z,
+                                         *_ZERO_COVARIANCE)))
 
 
 def encode_clock(t: float) -> bytes:

@@ -97,7 +97,8 @@ def _len_0to16(data: bytes, n: int) -> tuple[int, int]:
         h_high = (h_high + m_high * _P64_2) & _M64
         return _avalanche(h_low), _avalanche(h_high)
     if n >= 4:
-        keyed = (_r32(data, 0) + (_r32(data, n - 4) << 32)) ^ (_r64(_SECRET, 16) ^ _r64(_SECRET, 24))
+        flip = _r64(_SECRET, 16) ^ _r64(_SECRET, 24)
+        keyed = (_r32(data, 0) + (_r32(data, n - 4) << 32)) ^ flip
         m_low, m_high = _mul128(keyed, (_P64_1 + (n << 2)) & _M64)
         m_high = (m_high + (m_low << 1)) & _M64
         m_low ^= m_high >> 3
@@ -111,7 +112,8 @@ def _len_0to16(data: bytes, n: int) -> tuple[int, int]:
         combined_high = ((swapped << 13) | (swapped >> 19)) & _M32
         flip_low = _r32(_SECRET, 0) ^ _r32(_SECRET, 4)
         flip_high = _r32(_SECRET, 8) ^ _r32(_SECRET, 12)
-        return _xxh64_avalanche(combined_low ^ flip_low), _xxh64_avalanche(combined_high ^ flip_high)
+        return (_xxh64_avalanche(combined_low ^ flip_low),
+                _xxh64_avalanche(combined_high ^ flip_high))
     return (_xxh64_avalanche(_r64(_SECRET, 64) ^ _r64(_SECRET, 72)),
             _xxh64_avalanche(_r64(_SECRET, 80) ^ _r64(_SECRET, 88)))
 

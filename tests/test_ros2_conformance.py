@@ -66,7 +66,8 @@ def test_qos_empty_fields_are_rmw_zenoh_defaults():
         "lifespan": (3, 4), "liveliness": 3, "lease": (5, 6)}
 
 
-GOOD_MP = f"@ros2_lv/0/{ZID}/0/1/MP/%/%/wallsim/%robot0%odom/nav_msgs::msg::dds_::Odometry_/{HASH}/::,10:,:,:,,"
+GOOD_MP = (f"@ros2_lv/0/{ZID}/0/1/MP/%/%/wallsim/%robot0%odom/nav_msgs::msg::dds_::Odometry_/"
+           f"{HASH}/::,10:,:,:,,")
 GOOD_NN = f"@ros2_lv/0/{ZID}/0/0/NN/%/%/wallsim"
 
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import math
 import queue
-import time
 
 import pytest
 import zenoh

@@ -25,8 +25,8 @@ def rosbags_cdr(message, type_name: str, little_endian: bool = True) -> bytes:
 
 def header(t: float, frame_id: str):
     sec, nanosec = ros2.stamp(t)
-    return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
-                                    frame_id=frame_id)
+    time = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
+    return T["std_msgs/msg/Header"](stamp=time, frame_id=frame_id)
 
 
 # ---------------------------------------------------------------------- hashes and stamps
@@ -100,20 +100,23 @@ def test_range_infrared_and_variance_go_through():
         == rosbags_cdr(message, ros2.RANGE.name)
 
 
-def odometry_message(t, child, x, y, theta, v, w):
-    q = T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(theta / 2), w=math.cos(theta / 2))
+def odometry_message(t, child, x, y, theta, v, w, frame_id="map"):
+    q = T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(theta / 2),
+                                          w=math.cos(theta / 2))
     pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0),
                                        orientation=q)
     vec = T["geometry_msgs/msg/Vector3"]
     twist = T["geometry_msgs/msg/Twist"](linear=vec(x=v, y=0.0, z=0.0),
                                          angular=vec(x=0.0, y=0.0, z=w))
     return T["nav_msgs/msg/Odometry"](
-        header=header(t, "map"), child_frame_id=child,
+        header=header(t, frame_id), child_frame_id=child,
         pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
         twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)))
 
 
-@pytest.mark.parametrize("child", ["robot0/base_link", "r/base_link", "abc", ""])
+# child frame ids of 0..8 characters put every padding case before the float64 fields
+@pytest.mark.parametrize("child", ["", "a", "ab", "abc", "abcd", "abcde", "abcdef", "abcdefg",
+                                   "abcdefgh", "robot0/base_link"])
 @pytest.mark.parametrize("t, x, y, theta, v, w", [
     (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
     (1.9999999999, 1.5, -2.25, math.pi / 3, 0.2, -0.5),
@@ -128,6 +131,14 @@ def test_odometry_equals_rosbags(child, t, x, y, theta, v, w):
     assert math.atan2(2 * q.w * q.z, 1 - 2 * q.z * q.z) == pytest.approx(
         math.atan2(math.sin(theta), math.cos(theta)))
     assert decoded.header.frame_id == "map" and decoded.child_frame_id == child
+
+
+@pytest.mark.parametrize("frame_id", ["odom", "ab", "world_frame", ""])
+def test_odometry_in_another_frame_equals_rosbags(frame_id):
+    ours = ros2.encode_odometry(2.5, "robot0/base_link", 1.0, 2.0, 0.5, 0.1, 0.2,
+                                frame_id=frame_id)
+    assert ours == rosbags_cdr(odometry_message(2.5, "robot0/base_link", 1.0, 2.0, 0.5, 0.1,
+                                                0.2, frame_id), ros2.ODOMETRY.name)
 
 
 def test_odometry_size_matches_the_notes():
