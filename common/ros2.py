@@ -114,7 +114,7 @@ def domain_id_from(text: str | None, source: str = "ROS_DOMAIN_ID") -> int:
     """A ROS domain id from a flag or the environment (unset or empty: 0), or a one-line error."""
     if text is None or not text.strip():
         return 0
-    if not text.strip().isdigit():
+    if not re.fullmatch(r"[0-9]+", text.strip()):
         raise WallsimError(source, f"expected a non-negative integer ROS domain id, got {text!r}")
     return int(text)
 

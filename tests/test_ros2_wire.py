@@ -381,7 +381,7 @@ def test_domain_id(text, expected):
     assert ros2.domain_id_from(text) == expected
 
 
-@pytest.mark.parametrize("text", ["-1", "x", "1.5", "0x10"])
+@pytest.mark.parametrize("text", ["-1", "x", "1.5", "0x10", "²"])
 def test_bad_domain_id_is_a_one_line_error_naming_its_source(text):
     with pytest.raises(WallsimError, match=r"^--ros-domain-id: expected a non-negative"):
         ros2.domain_id_from(text, "--ros-domain-id")
