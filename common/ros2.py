@@ -134,6 +134,16 @@ def topic_key(domain_id: int, topic: str, ros_type: RosType) -> str:
     return f"{int(domain_id)}/{_check_topic(topic).strip('/')}/{ros_type.dds_name}/{ros_type.hash}"
 
 
+def cmd_vel_key_all(domain_id: int) -> str:
+    """One key expression for every robot's ``/<id>/cmd_vel`` (a single Zenoh subscriber)."""
+    return f"{int(domain_id)}/*/cmd_vel/{TWIST.dds_name}/{TWIST.hash}"
+
+
+def robot_id_of(key: str) -> str:
+    """The robot id in a ``/<id>/...`` topic's data key (its second chunk)."""
+    return str(key).split("/", 2)[1]
+
+
 # ---------------------------------------------------------------------- QoS chunk
 
 RELIABLE, BEST_EFFORT = 1, 2           # rmw_qos_reliability_policy_e
@@ -426,6 +436,10 @@ class Ros2Subscriber:
     ``zenoh.Sample``, or a channel such as ``zenoh.handlers.RingChannel``); ``recv`` and
     ``try_recv`` reach a channel. Samples are raw: decode the payload, and check the
     attachment if you need it (rmw_zenoh publishers always send one).
+
+    ``handler=None`` declares the token only: the caller receives the samples another way,
+    e.g. one subscriber on ``cmd_vel_key_all`` for every robot instead of one (and one
+    callback thread) per robot. The token is what ROS tools count as a subscription.
     """
 
     def __init__(self, node: Ros2Node, topic: str, ros_type: RosType, handler: Any,
@@ -437,7 +451,8 @@ class Ros2Subscriber:
                                         SUBSCRIPTION, node.name, topic, ros_type, qos,
                                         node.namespace, node.enclave)
         self.gid = entity_gid(self.token_key)
-        self._subscriber = node.session.declare_subscriber(self.key, handler)
+        self._subscriber = (None if handler is None
+                            else node.session.declare_subscriber(self.key, handler))
         self._token = node.session.liveliness().declare_token(self.token_key)
 
     def try_recv(self):
@@ -449,7 +464,8 @@ class Ros2Subscriber:
     def undeclare(self) -> None:
         if self.node._forget(self):
             self._token.undeclare()
-            self._subscriber.undeclare()
+            if self._subscriber is not None:
+                self._subscriber.undeclare()
 
 
 class Ros2Node:
@@ -477,8 +493,8 @@ class Ros2Node:
         self._check_open()
         return self._keep(Ros2Publisher(self, topic, ros_type, qos))
 
-    def subscriber(self, topic: str, ros_type: RosType,
-                   handler: Callable[[Any], None] | Any, qos: str = DEFAULT_QOS) -> Ros2Subscriber:
+    def subscriber(self, topic: str, ros_type: RosType, handler: Callable[[Any], None] | Any,
+                   qos: str = DEFAULT_QOS) -> Ros2Subscriber:
         self._check_open()
         return self._keep(Ros2Subscriber(self, topic, ros_type, handler, qos))
 

@@ -171,13 +171,18 @@ def test_node_ids_close_and_reuse_on_one_session():
         first, second = ros2.Ros2Node(s, 3), ros2.Ros2Node(s, 3, name="other")
         endpoints = [first.publisher("/tf", ros2.TF_MESSAGE),
                      first.publisher("/clock", ros2.CLOCK),
-                     second.subscriber("/a/cmd_vel", ros2.TWIST, zenoh.handlers.RingChannel(1))]
+                     second.subscriber("/a/cmd_vel", ros2.TWIST, zenoh.handlers.RingChannel(1)),
+                     second.subscriber("/b/cmd_vel", ros2.TWIST, None)]  # the token only
         ids = [first.node_id, second.node_id, *(e.entity_id for e in endpoints)]
         assert len(set(ids)) == len(ids)  # unique within the session, across nodes
-        tokens = {graph.next_token()[0] for _ in range(5)}
+        tokens = {graph.next_token()[0] for _ in range(6)}
         assert tokens == {first.token_key, second.token_key, *(e.token_key for e in endpoints)}
-        assert first.endpoints == 2 and second.endpoints == 1
+        assert first.endpoints == 2 and second.endpoints == 2
         assert endpoints[2].try_recv() is None  # a channel handler is reachable
+        # a token-only subscription: a publisher on its key finds no Zenoh subscriber
+        probe = s.declare_publisher(endpoints[3].key)
+        assert not probe.matching_status.matching
+        probe.undeclare()
 
         first.close()
         gone = {graph.next_token(zenoh.SampleKind.DELETE)[0] for _ in range(3)}
@@ -187,7 +192,7 @@ def test_node_ids_close_and_reuse_on_one_session():
         with pytest.raises(RuntimeError, match="closed"):
             first.publisher("/tf", ros2.TF_MESSAGE)
         second.close()
-        assert graph.next_token(zenoh.SampleKind.DELETE)[0] in {second.token_key,
-                                                                 endpoints[2].token_key}
+        gone = {graph.next_token(zenoh.SampleKind.DELETE)[0] for _ in range(3)}
+        assert gone == {second.token_key, endpoints[2].token_key, endpoints[3].token_key}
     finally:
         s.close()

@@ -395,3 +395,16 @@ def test_default_domain_id_reads_the_environment(monkeypatch):
     monkeypatch.setenv("ROS_DOMAIN_ID", "five")
     with pytest.raises(WallsimError, match="^ROS_DOMAIN_ID: "):
         ros2.default_domain_id()
+
+
+def test_one_key_expression_covers_every_robots_cmd_vel():
+    import zenoh  # key expressions only: no session
+    everyone = zenoh.KeyExpr(ros2.cmd_vel_key_all(4))
+    for robot_id in ("robot0", "r_1", "Alpha"):
+        key = ros2.topic_key(4, ros2.cmd_vel_topic(robot_id), ros2.TWIST)
+        assert everyone.intersects(zenoh.KeyExpr(key))
+        assert ros2.robot_id_of(key) == robot_id
+    for other in (ros2.topic_key(0, ros2.cmd_vel_topic("robot0"), ros2.TWIST),   # domain
+                  ros2.topic_key(4, ros2.odom_topic("robot0"), ros2.ODOMETRY),
+                  ros2.topic_key(4, "/a/b/cmd_vel", ros2.TWIST)):               # namespaced
+        assert not everyone.intersects(zenoh.KeyExpr(other))
