@@ -22,9 +22,11 @@ import zenoh
 from common import keys
 from common.args import check_positive
 from common.description import load_description, validate_description
+from common.errors import WallsimError
 from common.logs import Rejections, setup_logging
 from common.maps import WorldMap, load_map
 from common.messages import (
+    Pose,
     RobotDescription,
     ServerStatus,
     SpawnRequest,
@@ -39,8 +41,10 @@ from common.session import (
     open_session,
     stop_on_signals,
 )
-from server.engine import World
+from server.engine import PlacementError, World
+from common import ros2
 from server.faults import parse_fault
+from server.ros2_face import Ros2Face, decode_command, parse_spawn
 from server.outputs import Outputs
 from server.requests import Requests
 
@@ -60,6 +64,7 @@ class ServerOptions:
     default_description: RobotDescription | None = None
     lockstep: bool = False
     lockstep_timeout: float = 1.0  # wall s a live robot may take to answer a sensor tick
+    ros2_domain: int | None = None  # the ROS 2 face's domain id; None: off (no cost at all)
 
 
 class ServerNode:
@@ -82,7 +87,12 @@ class ServerNode:
         self._commands = session.declare_subscriber(
             keys.any_robot(p, "cmd_vel"),
             lambda sample: self._command_queue.put((str(sample.key_expr),
-                                                   sample.payload.to_bytes())))
+                                                   sample.payload.to_bytes(), False)))
+        self.static: set[str] = set()  # bodies made at start-up (--spawn): no client owns them
+        self.ros2: Ros2Face | None = None
+        if options.ros2_domain is not None:
+            self.ros2 = Ros2Face(session, options.ros2_domain,
+                                 lambda key, data: self._command_queue.put((key, data, True)))
         self._tokens: set[str] = set()        # ids whose liveliness token is present
         self._spawned_at: dict[str, float] = {}  # wall time of each spawn, for lockstep
         self._deleted_at: dict[str, float] = {}  # wall time of each delete (late commands)
@@ -121,13 +131,13 @@ class ServerNode:
                     wait = (world.sim_time + tick - target) / rtf
                     stop.wait(min(wait, 0.005))
                     continue
-            self.outputs.publish(world.step(tick))
+            self._publish(world.step(tick))
             if world.sim_time >= next_odom - 1e-9:
                 next_odom = world.sim_time + odom_period
-                self.outputs.publish_odometry(world)
+                self._publish_odometry()
             if world.sim_time >= next_clock - 1e-9:
                 next_clock = world.sim_time + clock_period
-                self.outputs.publish_clock(world.sim_time, rtf)
+                self._publish_clock(rtf)
 
     def run_lockstep(self, stop: threading.Event) -> None:
         """Each sensor tick waits until every live robot has answered its readings.
@@ -155,9 +165,9 @@ class ServerNode:
                     stop.wait(min(ahead, 0.05))
                     continue
             result = world.step_to_next_reading()
-            self.outputs.publish(result)
-            self.outputs.publish_odometry(world)
-            self.outputs.publish_clock(world.sim_time, rtf)
+            self._publish(result)
+            self._publish_odometry()
+            self._publish_clock(rtf)
             self._answers = {}
             for reading in result.readings:
                 if reading.robot_id in self._tokens:
@@ -186,10 +196,10 @@ class ServerNode:
     def _wait_for_input(self, timeout: float) -> None:
         """Block until a command arrives (then handle it), or for at most ``timeout``."""
         try:
-            key, data = self._command_queue.get(timeout=timeout)
+            key, data, ros = self._command_queue.get(timeout=timeout)
         except queue.Empty:
             return
-        self._on_command(key, data)
+        self._on_command(key, data, ros)
 
     def poll(self) -> None:
         """Handle everything that arrived since the last tick."""
@@ -197,20 +207,46 @@ class ServerNode:
             self._on_liveliness(sample)
         while True:
             try:
-                key, data = self._command_queue.get_nowait()
+                key, data, ros = self._command_queue.get_nowait()
             except queue.Empty:
                 break
-            self._on_command(key, data)
+            self._on_command(key, data, ros)
         self.requests.poll()
 
+    # ------------------------------------------------------------------ outputs
+    def _publish(self, result) -> None:
+        self.outputs.publish(result)
+        if self.ros2 is not None:
+            self.ros2.publish(result)
+
+    def _publish_odometry(self) -> None:
+        self.outputs.publish_odometry(self.world)
+        if self.ros2 is not None:
+            self.ros2.publish_odometry(self.world)
+
+    def _publish_clock(self, rtf: float) -> None:
+        self.outputs.publish_clock(self.world.sim_time, rtf)
+        if self.ros2 is not None:
+            self.ros2.publish_clock(self.world.sim_time)
+
     # ------------------------------------------------------------------ inputs
-    def _on_command(self, key: str, data: bytes) -> None:
-        robot_id = keys.robot_id_of(key, self.prefix)
-        try:
-            twist = decode(data, Twist)
-        except msgspec.DecodeError as exc:
-            self.rejected.count("malformed", f"{key}: {exc}")
-            return
+    def _on_command(self, key: str, data: bytes, ros: bool = False) -> None:
+        """A Twist for a robot: wallsim's own (MessagePack) or, with ``ros``, a CDR
+        geometry_msgs/Twist from the ROS 2 face (linear.x and angular.z; no lockstep seq)."""
+        if ros:
+            robot_id = ros2.robot_id_of(key)
+            try:
+                twist = Twist(*decode_command(data))
+            except ros2.Ros2WireError as exc:
+                self.rejected.count("malformed", f"{key[:100]}: {exc}")
+                return
+        else:
+            robot_id = keys.robot_id_of(key, self.prefix)
+            try:
+                twist = decode(data, Twist)
+            except msgspec.DecodeError as exc:
+                self.rejected.count("malformed", f"{key}: {exc}")
+                return
         if not is_finite(twist.linear, twist.angular):
             self.rejected.count("non_finite", f"{key}: {twist.linear}, {twist.angular}")
             return
@@ -234,6 +270,23 @@ class ServerNode:
             self.remove_robot(robot_id, "its liveliness token is gone")
 
     # ------------------------------------------------------------------ world changes
+    def spawn_static(self, robot_id: str, pose: Pose | None, seed: int) -> None:
+        """A body made at start-up (``--spawn``) for a client that is not a wallsim robot
+        (a ROS 2 node): it is not deleted for want of a liveliness token, and the cmd
+        timeout still stops it. Without a pose: random in the map's start region."""
+        region = None if pose is not None else self.world.map.start_region
+        try:
+            self.spawn_robot(SpawnRequest(robot_id, None, region, pose, seed))
+        except (PlacementError, WallsimError, ValueError, zenoh.ZError) as exc:
+            raise WallsimError("--spawn", f"{robot_id[:100]}: {exc}") from None
+        self.static.add(robot_id)
+
+    def close(self) -> None:
+        """Undeclare the ROS 2 face (its tokens leave the ROS graph at once)."""
+        if self.ros2 is not None:
+            self.ros2.close()
+            self.ros2 = None
+
     def status(self) -> ServerStatus:
         return ServerStatus(self.world.map.name, self.world.robot_ids, self.world.sim_time,
                             self.options.realtime_factor, dict(self.rejected.counts))
@@ -255,10 +308,14 @@ class ServerNode:
             raise ValueError(f"duplicate robot id {robot_id!r}")
         self.outputs.add_robot(robot_id, description)  # first: no body without publishers
         try:
+            if self.ros2 is not None:
+                self.ros2.add_robot(robot_id, description)
             placement = self.world.spawn(robot_id, description, pose=request.pose,
                                          region=region, seed=request.seed)
         except Exception:
             self.outputs.remove_robot(robot_id)
+            if self.ros2 is not None:
+                self.ros2.remove_robot(robot_id)
             raise
         self._spawned_at[robot_id] = time.monotonic()
         pose = placement.pose
@@ -282,6 +339,9 @@ class ServerNode:
         self._answers.pop(robot_id, None)
         self._spawned_at.pop(robot_id, None)
         self.outputs.remove_robot(robot_id)
+        if self.ros2 is not None:
+            self.ros2.remove_robot(robot_id)
+        self.static.discard(robot_id)
         log.info("deleted %s (%s)", robot_id, why)
 
 
@@ -306,6 +366,15 @@ def add_arguments(parser) -> None:
     parser.add_argument("--fault", action="append", default=[], metavar="ROBOT:SENSOR:silent@T",
                         help="the sensor stops answering T simulated seconds after the "
                         "robot's spawn (ROBOT may be '*'); repeatable")
+    parser.add_argument("--spawn", action="append", default=[], metavar="ID[@X,Y,THETA]",
+                        help="a body made at start-up with no wallsim client (e.g. for a ROS 2 "
+                        "node to drive); random in the map's start region without a pose; "
+                        "repeatable")
+    parser.add_argument("--ros2", action="store_true",
+                        help="also speak ROS 2 (rmw_zenoh's wire format, Jazzy or newer): "
+                        "each robot's sonars, odom, cmd_vel, /tf and /clock (docs/ros2.md)")
+    parser.add_argument("--ros-domain-id", default=None, metavar="N",
+                        help="the ROS 2 domain (default $ROS_DOMAIN_ID, else 0)")
     add_zenoh_arguments(parser, default_mode="router", default_listen=[DEFAULT_ENDPOINT])
 
 
@@ -319,17 +388,36 @@ def run(args) -> int:
     world_map: WorldMap = load_map(args.map)
     description = load_description(args.description)
     faults = [parse_fault(text) for text in args.fault]
+    spawns = [parse_spawn(text) for text in args.spawn]
+    for robot_id, _ in spawns:
+        if not keys.valid_robot_id(robot_id):
+            raise WallsimError("--spawn", f"invalid robot id {robot_id[:100]!r}")
+    if len({robot_id for robot_id, _ in spawns}) != len(spawns):
+        raise WallsimError("--spawn", "the same robot id twice")
+    ros2_domain = None
+    if args.ros2:
+        ros2_domain = (ros2.domain_id_from(args.ros_domain_id, "--ros-domain-id")
+                       if args.ros_domain_id is not None else ros2.default_domain_id())
+    elif args.ros_domain_id is not None:
+        raise WallsimError("--ros-domain-id", "only means something with --ros2")
     world = World(world_map, physics_rate=args.physics_rate, seed=args.seed,
                   cmd_timeout=args.cmd_timeout or None, faults=faults)
     stop = stop_on_signals()
     with open_session(config_from_args(args)) as session:
         options = ServerOptions(args.prefix, args.realtime_factor, args.odom_rate,
                                 default_description=description, lockstep=args.lockstep,
-                                lockstep_timeout=args.lockstep_timeout)
+                                lockstep_timeout=args.lockstep_timeout, ros2_domain=ros2_domain)
         node = ServerNode(session, world, options)
-        log.info("serving map %r (%d segments) on prefix %r, realtime factor %g%s",
-                 world_map.name, len(world_map.segments), args.prefix, args.realtime_factor,
-                 ", lockstep" if args.lockstep else "")
-        node.run(stop)
+        try:
+            for i, (robot_id, pose) in enumerate(spawns):
+                node.spawn_static(robot_id, None if pose is None else Pose(*pose),
+                                  seed=(args.seed * 1000 + i) % 2**63)
+            log.info("serving map %r (%d segments) on prefix %r, realtime factor %g%s%s",
+                     world_map.name, len(world_map.segments), args.prefix,
+                     args.realtime_factor, ", lockstep" if args.lockstep else "",
+                     f", ROS 2 domain {ros2_domain}" if ros2_domain is not None else "")
+            node.run(stop)
+        finally:
+            node.close()
     log.info("stopped")
     return 0

@@ -1,0 +1,183 @@
+"""The server's second face, off by default (``wallsim server --ros2``): ROS 2 topics in
+rmw_zenoh's own wire format (common/ros2.py) on the server's own session, so that ROS 2
+tools and nodes (Jazzy and later, ``RMW_IMPLEMENTATION=rmw_zenoh_cpp``) see each robot
+with no bridge process. docs/ros2.md is the user's guide.
+
+One ROS node, ``/wallsim``. For each robot whose id and sensor names are valid ROS names:
+``/<id>/sonar/<sensor>`` (sensor_msgs/Range), ``/<id>/odom`` (nav_msgs/Odometry, frame
+``map``, child ``<id>/base_link``), a ``/<id>/cmd_vel`` subscription (geometry_msgs/Twist)
+and its frames on ``/tf``; one ``/clock`` with simulated time. Entities are declared at
+spawn and undeclared at delete, so the ROS graph follows the world. Commands from every
+robot's ``cmd_vel`` arrive through one Zenoh subscriber and go to the server's command
+queue, to be checked exactly as wallsim's own Twists are.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import zenoh
+
+from common import ros2
+from common.errors import WallsimError
+from common.messages import RobotDescription
+from server.engine import StepResult, World
+
+log = logging.getLogger("wallsim.server")
+
+MATCH_RECHECK = 0.25  # wall s between checks of whether a ROS publisher has a subscriber
+
+
+@dataclass
+class RosLink:
+    """A robot's ROS endpoints (kept referenced) and its static sensor frames."""
+
+    sonars: dict[str, ros2.Ros2Publisher]
+    odom: ros2.Ros2Publisher
+    cmd_vel: ros2.Ros2Subscriber
+    sensor_frames: list[tuple[str, float, float, float]]  # (child frame, x, y, theta)
+
+    def entities(self) -> list:
+        return [*self.sonars.values(), self.odom, self.cmd_vel]
+
+
+class Ros2Face:
+    """ROS 2 endpoints mirroring the server's own streams; ``on_command(key, payload)``
+    receives every robot's CDR Twist (from a Zenoh thread: keep it a queue put)."""
+
+    def __init__(self, session: zenoh.Session, domain_id: int,
+                 on_command: Callable[[str, bytes], None]):
+        self.domain_id = domain_id
+        self.node = ros2.Ros2Node(session, domain_id, "wallsim")
+        self.links: dict[str, RosLink] = {}
+        self._listened: dict[ros2.Ros2Publisher, tuple[float, bool]] = {}
+        self._clock = self.node.publisher(ros2.CLOCK_TOPIC, ros2.CLOCK)
+        self._tf = self.node.publisher(ros2.TF_TOPIC, ros2.TF_MESSAGE)
+        self._commands = session.declare_subscriber(
+            ros2.cmd_vel_key_all(domain_id),
+            lambda sample: on_command(str(sample.key_expr), sample.payload.to_bytes()))
+
+    def add_robot(self, robot_id: str, description: RobotDescription) -> None:
+        """Declare the robot's ROS endpoints; a robot whose id or sensor names ROS refuses
+        (ROS names: letters, digits and '_', no leading digit) gets none, and says why."""
+        names = [robot_id, *(s.name for s in description.sensors)]
+        if not all(ros2.valid_ros_token(name) for name in names):
+            log.warning("ros2: %s gets no ROS topics: its id and sensor names must be ROS "
+                        "names (letters, digits, '_'; not starting with a digit)", robot_id)
+            return
+        declared = []
+
+        def keep(entity):
+            declared.append(entity)
+            return entity
+
+        try:
+            self.links[robot_id] = RosLink(
+                sonars={s.name: keep(self.node.publisher(ros2.sonar_topic(robot_id, s.name),
+                                                         ros2.RANGE))
+                        for s in description.sensors},
+                odom=keep(self.node.publisher(ros2.odom_topic(robot_id), ros2.ODOMETRY)),
+                # token only: the commands come through the one subscriber for all robots
+                cmd_vel=keep(self.node.subscriber(ros2.cmd_vel_topic(robot_id), ros2.TWIST,
+                                                  None)),
+                sensor_frames=[(ros2.sensor_frame(robot_id, s.name), s.pose.x, s.pose.y,
+                                s.pose.theta) for s in description.sensors])
+        except (WallsimError, zenoh.ZError):
+            for entity in declared:
+                entity.undeclare()
+            raise
+
+    def remove_robot(self, robot_id: str) -> None:
+        link = self.links.pop(robot_id, None)
+        if link is not None:
+            for entity in link.entities():
+                self._listened.pop(entity, None)
+                entity.undeclare()
+
+    def _heard(self, publisher: ros2.Ros2Publisher, now: float) -> bool:
+        """Whether anyone subscribes to the publisher's topic, checked at most every
+        MATCH_RECHECK: nothing is encoded for a topic nobody reads."""
+        checked = self._listened.get(publisher)
+        if checked is None or now >= checked[0]:
+            checked = self._listened[publisher] = (now + MATCH_RECHECK, publisher.matched)
+        return checked[1]
+
+    def publish(self, result: StepResult) -> None:
+        now = time.monotonic()
+        for reading in result.readings:
+            link = self.links.get(reading.robot_id)
+            if link is None:
+                continue
+            publisher = link.sonars[reading.sensor.name]
+            if not self._heard(publisher, now):
+                continue
+            s = reading.sensor
+            publisher.put(ros2.encode_range(
+                reading.stamp, ros2.sensor_frame(reading.robot_id, s.name), reading.range,
+                field_of_view=s.field_of_view, min_range=s.min_range, max_range=s.max_range,
+                variance=s.noise_std ** 2))
+
+    def publish_odometry(self, world: World) -> None:
+        """Each robot's Odometry, and one /tf message with every robot's frames: map to
+        ``<id>/base_link`` and the body to each sensor (re-sent each time: /tf_static is
+        TRANSIENT_LOCAL, which this face does not offer)."""
+        now = world.sim_time
+        if not self.links:
+            return
+        wall = time.monotonic()
+        tf = self._heard(self._tf, wall)
+        poses = world.poses()
+        transforms = []
+        for row, robot_id in enumerate(world.robot_ids):
+            link = self.links.get(robot_id)
+            if link is None:
+                continue
+            odom = self._heard(link.odom, wall)
+            if not (odom or tf):
+                continue
+            x, y, theta = (float(v) for v in poses[row])
+            base = ros2.base_frame(robot_id)
+            if odom:
+                linear, angular = world.velocity(robot_id)
+                link.odom.put(ros2.encode_odometry(now, base, x, y, theta, linear, angular))
+            if tf:
+                transforms.append(ros2.Transform(now, ros2.MAP_FRAME, base, x, y, theta))
+                transforms.extend(ros2.Transform(now, base, child, sx, sy, st)
+                                  for child, sx, sy, st in link.sensor_frames)
+        if transforms:
+            self._tf.put(ros2.encode_tf(transforms))
+
+    def publish_clock(self, sim_time: float) -> None:
+        if self._heard(self._clock, time.monotonic()):
+            self._clock.put(ros2.encode_clock(sim_time))
+
+    def close(self) -> None:
+        self._commands.undeclare()
+        self.node.close()
+
+
+def decode_command(payload: bytes) -> tuple[float, float]:
+    """linear.x and angular.z of a CDR Twist (``ros2.Ros2WireError`` if it is not one)."""
+    linear, angular = ros2.decode_twist(payload)
+    return float(linear), float(angular)
+
+
+def parse_spawn(text: str) -> tuple[str, tuple[float, float, float] | None]:
+    """``--spawn ID[@X,Y,THETA]``: a robot id and an optional pose (metres, radians)."""
+    robot_id, at, pose = text.partition("@")
+    if not at:
+        return robot_id, None
+    parts = pose.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) not in (2, 3) or not all(math.isfinite(v) for v in values):
+        raise WallsimError("--spawn", f"expected ID[@X,Y,THETA] with finite numbers, got "
+                           f"{text[:100]!r}")
+    x, y, theta = (*values, 0.0)[:3]
+    return robot_id, (x, y, theta)
