@@ -1,0 +1,75 @@
+"""``wallsim robot --count N``: a fleet of full protocol clients in one process."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import pytest
+from support import Inbox, running_server, run_wallsim, status, stop_process, wallsim
+
+from common import keys
+from common.messages import Collision, RobotState
+
+pytestmark = pytest.mark.system
+P = keys.DEFAULT_PREFIX
+
+
+def test_a_fleet_is_n_robots_each_with_its_body_keys_and_token(tmp_path):
+    ids = [f"f{i}" for i in range(6)]
+    with running_server(tmp_path, "dd.yaml", realtime_factor=4.0) as (endpoint, _, session):
+        states = Inbox(session, keys.any_robot(P, "state"), RobotState)
+        bumps = Inbox(session, keys.any_robot(P, "collision"), Collision)
+        fleet = wallsim("robot", "--count", "6", "--id-prefix", "f", "-e", endpoint,
+                        "--seed", "21", log=tmp_path / "fleet.log")
+        try:
+            following: set[str] = set()
+            deadline = time.monotonic() + 60
+            while following != set(ids):  # each member steps its own controller
+                left = deadline - time.monotonic()
+                assert left > 0, f"only {sorted(following)} found a wall"
+                key, state = states.next(timeout=left)
+                if state.mode == "following":
+                    following.add(keys.robot_id_of(key, P))
+            assert sorted(status(session).robots) == ids
+            tokens = {str(r.ok.key_expr) for r in
+                      session.liveliness().get(keys.any_alive(P), timeout=5.0)}
+            assert tokens == {keys.alive_key(P, rid) for rid in ids}
+            assert bumps.queue.empty()
+            fleet.send_signal(signal.SIGKILL)  # no clean exit: the tokens must clean up
+            fleet.wait(5)
+            start = time.monotonic()
+            while status(session).robots:
+                assert time.monotonic() - start < 10, status(session).robots
+            print(f"a killed fleet of 6 left no body after {time.monotonic() - start:.3f} s")
+        finally:
+            stop_process(fleet)
+            states.close()
+            bumps.close()
+
+
+def test_a_stopped_fleet_deletes_its_bodies(tmp_path):
+    with running_server(tmp_path, "d.yaml") as (endpoint, _, session):
+        fleet = wallsim("robot", "--count", "3", "-e", endpoint, log=tmp_path / "fleet.log")
+        try:
+            deadline = time.monotonic() + 30
+            while len(status(session).robots) < 3:  # named by the server: robot0, robot1, ...
+                assert time.monotonic() < deadline
+        finally:
+            assert stop_process(fleet) == 0  # SIGTERM: zero commands, deletes, exit 0
+        assert status(session).robots == []
+        assert "deleted robot0 (deleted on request)" in (tmp_path / "server.log").read_text()
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (("--count", "0"), "--count"),
+    (("--count", "2", "--id", "solo"), "--id"),
+    (("--count", "2", "--id-prefix", "a/"), "--id-prefix"),
+    (("--count", "2", "--id-prefix", "x" * 70), "--id-prefix"),
+    (("--spawn-timeout", "nan"), "--spawn-timeout"),
+])
+def test_bad_fleet_flags_exit_2_with_one_line(argv, needle):
+    run = run_wallsim("robot", *argv, "-e", "tcp/127.0.0.1:9", timeout=60)
+    assert run.returncode == 2, run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], lines
