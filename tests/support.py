@@ -103,7 +103,7 @@ class Inbox:
 
 @contextmanager
 def running_server(tmp_path: Path, map_name: str = "d.yaml", *extra: str,
-                   realtime_factor: float = 4.0):
+                   realtime_factor: float = 4.0, startup_timeout: float = 20.0):
     """A ``wallsim server`` process and a client session connected to it."""
     endpoint = free_endpoint()
     child = wallsim("server", "--map", str(MAPS / map_name), "-l", endpoint,
@@ -112,7 +112,7 @@ def running_server(tmp_path: Path, map_name: str = "d.yaml", *extra: str,
     session = None
     try:
         session = open_client(endpoint)
-        wait_for_server(session)
+        wait_for_server(session, timeout=startup_timeout)
         yield endpoint, child, session
     finally:
         if session is not None:

@@ -6,6 +6,8 @@ import { clamp } from './view.js';
 export const TRAIL_SECONDS = 20;     // simulated seconds of trail kept per robot
 export const TRAIL_MAX_ROBOTS = 300; // above this, trails are neither kept nor drawn
 const LABEL_MAX_ROBOTS = 200;        // above this, ids are drawn only when zoomed in
+const FAINT_CONES_MAX_ROBOTS = 300;  // above this (on screen), cones with no return are not
+                                     // filled: faint, they cost the most overdraw
 
 const COLOUR = {
   background: '#1e2530',
@@ -163,7 +165,7 @@ export function render(ctx, view, dpr, state) {
   if (trails && robots.length <= TRAIL_MAX_ROBOTS) {
     drawTrails(ctx, px, trails, robots, scene.sim_time);
   }
-  drawCones(ctx, px, visible);
+  drawCones(ctx, px, visible, visible.length <= FAINT_CONES_MAX_ROBOTS);
   drawBodies(ctx, px, visible, selected);
 
   // Labels in screen space.
@@ -248,7 +250,7 @@ function drawTrails(ctx, px, trails, robots, now) {
   ctx.lineCap = 'round';
 }
 
-function drawCones(ctx, px, robots) {
+function drawCones(ctx, px, robots, faint = true) {
   const untracked = Array.from({ length: CONE_LEVELS }, () => null);
   const tracked = Array.from({ length: CONE_LEVELS }, () => null);
   let noReturn = null;
@@ -280,9 +282,11 @@ function drawCones(ctx, px, robots) {
       } else if (son.too_close) {
         radius = Math.max(minR, 0.05);
         path = tooClose ||= new Path2D();
-      } else {
+      } else if (faint || isTracked) {
         radius = maxR;
         path = isTracked ? (noReturnTracked ||= new Path2D()) : (noReturn ||= new Path2D());
+      } else {
+        continue;
       }
       path.moveTo(mx, my);
       path.arc(mx, my, radius, dir - half, dir + half);
