@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
+import os
 import sys
 
 from common.errors import WallsimError
@@ -59,5 +61,21 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def entry() -> None:
+    """The ``wallsim`` executable: ``main``, then an exit that skips the interpreter's
+    finalisation. Every node has closed its Zenoh session by then; what can remain are
+    Zenoh's native threads releasing Python objects, and one of them taking the GIL while
+    the interpreter finalises aborts the process ("FATAL: exception not rethrown", seen
+    about once in 60 viewer exits). Logs and standard streams are flushed first."""
+    code = main()
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

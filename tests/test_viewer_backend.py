@@ -214,7 +214,7 @@ def sim(tmp_path_factory):
             yield endpoint, session, viewer
         finally:
             code, took = viewer.stop()
-        assert code == 0 and took < 5.0, (code, took)
+        assert code == 0 and took < 5.0, (code, took, viewer.log.read_text()[-3000:])
 
 
 @pytest.mark.system
