@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install clean
+.PHONY: demo test install clean image
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -15,6 +15,10 @@ install: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/wallsim demo --map maps/dd.yaml
+
+# the compose demo's image, wallsim:latest (a Docker daemon: docker/dockerd.sh start)
+image: $(STAMP)
+	bash docker/build.sh
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

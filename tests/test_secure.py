@@ -488,13 +488,14 @@ def _argv(service: dict) -> list[str]:
     command = list(service.get("command", []))
     if service.get("image", "").startswith("eclipse/zenoh"):
         return ["router", *command]  # zenohd's flags are wallsim router's flags
-    return command
+    entrypoint = list(service.get("entrypoint", []))  # ["wallsim", "router"] for the router
+    return [*entrypoint[1:], *command]
 
 
 def test_the_secure_compose_profile_names_the_generated_files():
     spec = _merged_services()
     made = {"router", "server", "viewer", "robot1", "robot2"}  # make-certs.sh's defaults
-    assert spec["router"]["image"] == "eclipse/zenoh:1.10.2"
+    assert _argv(spec["router"])[0] == "router"  # wallsim router, or zenohd (compose.zenohd.yaml)
     for name, service in spec.items():
         argv = _argv(service)
         assert any(v.endswith(":/secure:ro") for v in service.get("volumes", [])), name

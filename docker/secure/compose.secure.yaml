@@ -2,11 +2,13 @@
 #   WALLSIM_SECURE_DIR=/secure docker/secure/make-certs.sh docker/secure/out
 #   export WALLSIM_UID=$(id -u) WALLSIM_GID=$(id -g)
 #   docker compose -f docker/compose.yaml -f docker/secure/compose.secure.yaml up
-# Relative paths are relative to docker/ (the first compose file's folder).
+# (with zenohd as the router: -f docker/compose.zenohd.yaml before this file).
+# Relative paths are relative to docker/ (the first compose file's folder); WALLSIM_SECURE_OUT
+# names another folder of make-certs.sh's files (an absolute path).
 # The access control is per robot id, so the robots are robot1 and robot2: no --scale here.
 
 x-secure: &secure
-  volumes: ["./secure/out:/secure:ro"]
+  volumes: ["${WALLSIM_SECURE_OUT:-./secure/out}:/secure:ro"]
   # the keys are mode 600 and belong to whoever made them: run as that user
   user: "${WALLSIM_UID:-10001}:${WALLSIM_GID:-10001}"
 
@@ -19,7 +21,8 @@ x-secure-wallsim: &secure-wallsim
 services:
   router:
     <<: *secure
-    # zenohd's arguments; the config listens on tls/0.0.0.0:7447, multicast scouting off
+    # zenohd's arguments (wallsim router's, or zenohd's with compose.zenohd.yaml); the
+    # config listens on tls/0.0.0.0:7447, multicast scouting off
     command: ["-c", "/secure/router.json5"]
 
   server:
