@@ -87,7 +87,11 @@ if [[ $(cat "$WHEELHOUSE/deps/.stamp" 2>/dev/null) != "$stamp" ]]; then
 fi
 step "dependencies: $(ls "$WHEELHOUSE"/deps/*.whl | wc -l) wheels"
 
-docker build --quiet --file "$ROOT/docker/Dockerfile" --build-arg "BASE=$base" \
-    --tag "$IMAGE" "$ROOT" >/dev/null
+log=$fresh/build.log
+if ! docker build --force-rm --file "$ROOT/docker/Dockerfile" --build-arg "BASE=$base" \
+        --tag "$IMAGE" "$ROOT" >"$log" 2>&1; then
+    tail -n 40 "$log" >&2
+    die "docker build failed (its output above)"
+fi
 step "docker build $IMAGE"
 echo "$IMAGE"
