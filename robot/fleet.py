@@ -46,9 +46,11 @@ log = logging.getLogger("wallsim.robot")
 
 SIBLING_GRACE = 0.05  # wall s to wait for the other sonars of the same tick
 STATE_PERIOD = 1.0    # simulated s between state heartbeats
-SPAWN_QUERY_TIMEOUT = 2.0   # wall s for one spawn query
+# A query ends with its reply; the timeout only bounds a server that is slow to answer (a
+# cold one compiles its kernels at the first spawn), and a reply after it is lost.
+SPAWN_QUERY_TIMEOUT = 5.0   # wall s for one spawn query
 SPAWN_RETRY_PAUSE = 0.5     # wall s between spawn queries nobody answered
-RESPAWN_QUERY_TIMEOUT = 1.0
+RESPAWN_QUERY_TIMEOUT = 5.0
 DELETE_TIMEOUT = 1.0        # wall s for the deletes at exit, all members together
 HOUSEKEEPING = 0.1          # wall s between checks for silent members
 
@@ -83,6 +85,7 @@ class Member:
         self.last_state_time = -math.inf
         self.pending_since: float | None = None  # wall time a new tick began to arrive
         self.asking = False                 # a spawn query is out
+        self.unanswered = False  # a spawn went unanswered: the server may have made it late
 
     def forget(self) -> None:
         """A new world (reset or restarted server): start from nothing."""
@@ -139,6 +142,24 @@ class Fleet:
         self.session.get(keys.spawn_key(self.prefix), zenoh.handlers.Callback(
             on_reply, on_done, indirect=False), payload=encode(request), timeout=timeout)
 
+    def _probe(self, member: Member) -> None:
+        """Is the body still there? A read-only question (its description) first, so that
+        a silence that was only load asks for nothing the server would have to refuse; no
+        answer means a server that has forgotten the body: ask for it again."""
+        answered = []
+
+        def on_reply(reply: zenoh.Reply) -> None:
+            if reply.ok is not None:
+                answered.append(True)
+
+        def on_done() -> None:
+            self._post("present" if answered else "absent", member, b"")
+
+        member.asking = True
+        self.session.get(keys.description_key(self.prefix, member.robot_id),
+                         zenoh.handlers.Callback(on_reply, on_done, indirect=False),
+                         timeout=RESPAWN_QUERY_TIMEOUT)
+
     def _post(self, kind: str, member: Member, data: bytes) -> None:
         self._inbox.append((kind, member, data))
         self._wake.set()
@@ -182,8 +203,17 @@ class Fleet:
                         log.info("%s: spawned at (%.3f, %.3f, %.3f)", spawned.id,
                                  spawned.pose.x, spawned.pose.y, spawned.pose.theta)
                 elif kind == "refused":
-                    raise SpawnRefused("spawn", _error_text(data))
+                    text = _error_text(data)
+                    if member.unanswered and member.wanted_id and "duplicate" in text:
+                        # our own earlier spawn, answered too late: the body is ours
+                        self._attach(member, member.wanted_id)
+                        waiting.discard(member.index)
+                        log.info("%s: spawned (its first spawn's reply came late)",
+                                 member.wanted_id)
+                        continue
+                    raise SpawnRefused("spawn", text)
                 elif kind == "unanswered":
+                    member.unanswered = True
                     if time.monotonic() > deadline:
                         raise WallsimError("spawn", f"no server answered on "
                                            f"{keys.spawn_key(self.prefix)} within "
@@ -195,7 +225,7 @@ class Fleet:
 
     def _attach(self, member: Member, robot_id: str) -> None:
         member.robot_id = robot_id
-        member.asking = False
+        member.asking = member.unanswered = False
         member.heard = time.monotonic()
         p, s = self.prefix, self.session
         # the token comes last: once the server sees it, this robot can hear its sonars
@@ -212,8 +242,8 @@ class Fleet:
     def run(self, stop: threading.Event) -> None:
         """Step each member on each new sensor tick until ``stop`` is set.
 
-        A member silent for ``respawn_after`` seconds asks for its body again: a restarted
-        server has forgotten it (a server that still has it says "duplicate")."""
+        A member silent for ``respawn_after`` seconds asks whether its body is still there
+        (its description), and for a new one if not: a restarted server has forgotten it."""
         next_housekeeping = time.monotonic() + HOUSEKEEPING
         while not stop.is_set():
             now = time.monotonic()
@@ -250,8 +280,20 @@ class Fleet:
             member.latest[key.rsplit("/", 1)[-1]] = reading
             member.heard = time.monotonic()
             self._pending.add(member.index)
+        elif kind == "present":
+            member.asking = False
+            if member.unanswered:  # the re-spawn was made after all; its reply came late
+                member.unanswered = False
+                member.forget()
+                log.info("%s: the server had lost the body: spawned again", member.robot_id)
+        elif kind == "absent":
+            try:
+                self._ask_for_body(member, RESPAWN_QUERY_TIMEOUT)
+            except zenoh.ZError:
+                member.asking = False
         elif kind == "spawned":
             member.asking = False
+            member.unanswered = False
             spawned = decode(data, Spawned)
             member.forget()
             log.info("%s: the server had lost the body: spawned again at "
@@ -259,6 +301,7 @@ class Fleet:
                      spawned.pose.theta)
         else:  # refused (e.g. a duplicate: the server still has the body) or unanswered
             member.asking = False
+            member.unanswered = kind == "unanswered"
 
     def _housekeeping(self, now: float) -> None:
         for member in self.members:
@@ -266,7 +309,7 @@ class Fleet:
                     and now - member.heard > self.options.respawn_after):
                 member.heard = now
                 try:
-                    self._ask_for_body(member, RESPAWN_QUERY_TIMEOUT)
+                    self._probe(member)
                 except zenoh.ZError:
                     member.asking = False
 
