@@ -425,10 +425,11 @@ def test_screenshot_artifact(world, page):
     assert page.console.problems() == []
 
 
-def test_the_page_stays_usable_with_1000_robots(tmp_path):
+def test_the_page_stays_usable_with_1000_robots(world, tmp_path):
     """1,000 robots (made at start-up with --spawn, standing still; odometry still flows at
     10 Hz): every one is drawn, and the page's own draw time is recorded as an artefact
-    (viewer-1000.json; a figure for docs/performance.md, not a timed assertion)."""
+    (viewer-1000.json; a figure for docs/performance.md, not a timed assertion). The page
+    opens in the module's browser (one Playwright per process), on a viewer of its own."""
     box = tmp_path / "hall.yaml"
     box.write_text("name: hall\narena: {xmin: 0, ymin: 0, xmax: 80, ymax: 80}\n"
                    "spawn: {x: 40, y: 40}\nstart_region: {x: [1, 79], y: [1, 79]}\n")
@@ -441,33 +442,30 @@ def test_the_page_stays_usable_with_1000_robots(tmp_path):
         viewer = wallsim("view", "-e", endpoint, "--http", f"127.0.0.1:{port}",
                          log=tmp_path / "view.log")
         try:
-            with sync_api.sync_playwright() as pw:
-                browser = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True,
-                                             args=CHROMIUM_ARGS)
-                try:
-                    page = browser.new_page(viewport=VIEWPORT, device_scale_factor=1)
-                    page.set_default_timeout(60_000)
-                    console = Console(page)
-                    for _ in range(200):  # polling a port that is not open yet
-                        try:
-                            page.goto(f"http://127.0.0.1:{port}/")
-                            break
-                        except sync_api.Error:
-                            time.sleep(0.1)
-                    page.wait_for_function(
-                        "() => window.wallsim.drawn && window.wallsim.drawn.robots.length === 1000")
-                    samples = page.evaluate("""async () => {
-                        const w = window.wallsim, out = [];
-                        let last = w.renders;
-                        while (out.length < 40) {
-                            await new Promise(r => requestAnimationFrame(r));
-                            if (w.renders !== last) { last = w.renders; out.push(w.renderMs); }
-                        }
-                        return out;
-                    }""")
-                    assert console.problems() == []
-                finally:
-                    browser.close()
+            page = world.browser.new_page()
+            try:
+                page.set_default_timeout(60_000)
+                console = Console(page)
+                for _ in range(200):  # polling a port that is not open yet
+                    try:
+                        page.goto(f"http://127.0.0.1:{port}/")
+                        break
+                    except sync_api.Error:
+                        time.sleep(0.1)
+                page.wait_for_function(
+                    "() => window.wallsim.drawn && window.wallsim.drawn.robots.length === 1000")
+                samples = page.evaluate("""async () => {
+                    const w = window.wallsim, out = [];
+                    let last = w.renders;
+                    while (out.length < 40) {
+                        await new Promise(r => requestAnimationFrame(r));
+                        if (w.renders !== last) { last = w.renders; out.push(w.renderMs); }
+                    }
+                    return out;
+                }""")
+                assert console.problems() == []
+            finally:
+                page.close()
         finally:
             stop_process(viewer)
     samples.sort()
