@@ -12,10 +12,21 @@ DEFAULT_PREFIX = "wallsim"
 # Robot ids become one key chunk: no '/', no wildcards, no '$'; and not a queryable's name.
 _ID_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]{0,63}$")
 RESERVED_IDS = frozenset({"spawn", "delete", "move"})
+# A prefix is one or more such chunks joined by '/': no empty chunk, no wildcard, no '$'.
+_PREFIX_PATTERN = re.compile(r"^[A-Za-z0-9_.\-]+(?:/[A-Za-z0-9_.\-]+)*$")
+MAX_PREFIX = 200
+# The world-changing requests that also have a key per robot (P/robots/<id>/<request>).
+ROBOT_REQUESTS = ("spawn", "delete", "move")
 
 
 def valid_robot_id(robot_id: str) -> bool:
-    return bool(_ID_PATTERN.fullmatch(robot_id)) and robot_id not in RESERVED_IDS
+    return (isinstance(robot_id, str) and bool(_ID_PATTERN.fullmatch(robot_id))
+            and robot_id not in RESERVED_IDS)
+
+
+def valid_prefix(prefix: str) -> bool:
+    return (isinstance(prefix, str) and len(prefix) <= MAX_PREFIX
+            and bool(_PREFIX_PATTERN.fullmatch(prefix)))
 
 
 def map_key(prefix: str) -> str:
@@ -44,6 +55,19 @@ def delete_key(prefix: str) -> str:
 
 def move_key(prefix: str) -> str:
     return f"{prefix}/robots/move"
+
+
+def robot_spawn_key(prefix: str, robot_id: str) -> str:
+    """Spawn the body ``robot_id`` (an ACL can allow each robot its own key)."""
+    return f"{robot_key(prefix, robot_id)}/spawn"
+
+
+def robot_delete_key(prefix: str, robot_id: str) -> str:
+    return f"{robot_key(prefix, robot_id)}/delete"
+
+
+def robot_move_key(prefix: str, robot_id: str) -> str:
+    return f"{robot_key(prefix, robot_id)}/move"
 
 
 def robot_key(prefix: str, robot_id: str) -> str:
@@ -87,6 +111,15 @@ def any_robot(prefix: str, leaf: str) -> str:
 
 def any_alive(prefix: str) -> str:
     return f"{prefix}/alive/robots/*"
+
+
+def request_id_of(key: str, prefix: str, request: str) -> str | None:
+    """The id in the exact key ``P/robots/<id>/<request>`` (a valid id), else None."""
+    head, tail = f"{prefix}/robots/", f"/{request}"
+    if not (key.startswith(head) and key.endswith(tail)):
+        return None
+    robot_id = key[len(head):len(key) - len(tail)]
+    return robot_id if valid_robot_id(robot_id) else None
 
 
 def robot_id_of(key: str, prefix: str) -> str | None:

@@ -21,12 +21,15 @@ class RateLimitedLog:
         self.period = period
         self._last: dict[str, float] = {}
 
-    def warning(self, kind: str, message: str, count: int) -> None:
+    def warning(self, kind: str, message: str, count: int, exc_info=None) -> None:
         now = time.monotonic()
         last = self._last.get(kind)
         if last is None or now - last >= self.period:
             self._last[kind] = now
-            self.logger.warning("%s (%d so far)", message, count)
+            self.logger.warning("%s (%d so far)", message, count, exc_info=exc_info)
+
+
+MAX_DETAIL = 300  # characters of a rejection's detail (which may quote the input) in a log line
 
 
 class Rejections:
@@ -38,4 +41,6 @@ class Rejections:
 
     def count(self, reason: str, detail: str) -> None:
         self.counts[reason] += 1
+        if len(detail) > MAX_DETAIL:  # a 10 MB input must not make a 10 MB log line
+            detail = f"{detail[:MAX_DETAIL]}... ({len(detail)} chars)"
         self.log.warning(reason, f"rejected ({reason}): {detail}", self.counts[reason])

@@ -20,6 +20,7 @@ import msgspec
 import zenoh
 
 from common import keys
+from common.args import endpoint
 from common.errors import WallsimError
 from common.messages import ServerStatus, decode
 
@@ -48,14 +49,19 @@ def make_config(
             raise WallsimError(path, f"invalid Zenoh config: {exc}") from None
     else:
         config = zenoh.Config()
-    if mode is not None:
-        config.insert_json5("mode", json.dumps(mode))
-    if listen:
-        config.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    if connect:
-        config.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    if multicast_scouting is not None:
-        config.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
+    settings = [("mode", mode, "--mode"), ("listen/endpoints", list(listen), "--listen"),
+                ("connect/endpoints", list(connect), "--connect"),
+                ("scouting/multicast/enabled",
+                 None if multicast_scouting is None else bool(multicast_scouting),
+                 "--multicast-scouting")]
+    for key, value, flag in settings:
+        if value is None or value == []:
+            continue
+        try:
+            config.insert_json5(key, json.dumps(value))
+        except zenoh.ZError as exc:  # e.g. an endpoint Zenoh cannot read: one line
+            reason = " ".join(str(exc).split()).split(" at /")[0]
+            raise WallsimError(flag, f"Zenoh refused it: {reason[:300]}") from None
     return config
 
 
@@ -64,10 +70,12 @@ def add_zenoh_arguments(parser, default_mode: str, default_listen=(), default_co
     group = parser.add_argument_group("Zenoh")
     group.add_argument("-m", "--mode", choices=["router", "peer", "client"], default=None,
                        help=f"Zenoh session mode (default {default_mode})")
-    group.add_argument("-l", "--listen", action="append", default=None, metavar="EP",
+    group.add_argument("-l", "--listen", action="append", type=endpoint, default=None,
+                       metavar="EP",
                        help="endpoint to listen on, repeatable"
                        + (f" (default {', '.join(default_listen)})" if default_listen else ""))
-    group.add_argument("-e", "--connect", action="append", default=None, metavar="EP",
+    group.add_argument("-e", "--connect", action="append", type=endpoint, default=None,
+                       metavar="EP",
                        help="endpoint to connect to, repeatable"
                        + (f" (default {', '.join(default_connect)})" if default_connect else ""))
     group.add_argument("-c", "--config", default=None, metavar="FILE.json5",

@@ -13,6 +13,9 @@ import sys
 
 from common.errors import WallsimError
 from common.session import Stopped
+from common.wire import clip
+
+MAX_ERROR = 1000  # characters of an error line (a flag's value may be megabytes)
 
 # name -> (module, help); each module has add_arguments(parser) and run(args) -> int
 COMMANDS = {
@@ -28,6 +31,7 @@ COMMANDS = {
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # argparse's usage errors: one line, exit 2
+        message = clip(" ".join(message.split()), MAX_ERROR)
         self.exit(2, f"error: {self.prog}: {message}\n")
 
 
@@ -51,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except WallsimError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {clip(str(exc), MAX_ERROR)}", file=sys.stderr)
         return 2
     except Stopped:  # SIGINT or SIGTERM while starting up: a clean stop
         return 0

@@ -20,6 +20,7 @@ from pathlib import Path
 import msgspec
 import zenoh
 
+from common import args as flags
 from common import keys
 from common.args import resolve_map
 from common.description import load_description
@@ -47,6 +48,9 @@ from lab.metrics import Limits, Trajectory, episode_metrics
 from robot.controller import load_params
 
 DEFAULT_MAP = "maps/dd.yaml"
+
+MAX_ROBOTS = 100   # one process each
+MAX_SEED = 10**15  # robot i's seed is seed * 1000 + i, which must stay below 2^63
 
 
 @dataclass
@@ -197,16 +201,21 @@ class Processes:
 
 def add_arguments(parser) -> None:
     parser.add_argument("--map", default=DEFAULT_MAP, help="map file (default %(default)s)")
-    parser.add_argument("--robots", type=int, default=2, help="robot count (default 2)")
-    parser.add_argument("--duration", type=float, default=None, metavar="S",
-                        help="simulated seconds to run (default: until Ctrl-C)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--realtime-factor", type=float, default=1.0, metavar="F")
-    parser.add_argument("--json", default=None, metavar="OUT", help="write the summary as JSON")
+    parser.add_argument("--robots", type=flags.integer(1, MAX_ROBOTS), default=2,
+                        help=f"robot count, in [1, {MAX_ROBOTS}] (default 2)")
+    parser.add_argument("--duration", type=flags.number(0, 1e6, lo_open=True, unit="s"),
+                        default=None, metavar="S",
+                        help="simulated seconds to run, in (0, 1e6] (default: until Ctrl-C)")
+    parser.add_argument("--seed", type=flags.integer(0, MAX_SEED), default=0,
+                        help=f"world seed, in [0, {MAX_SEED}] (robot i gets seed*1000 + i)")
+    parser.add_argument("--realtime-factor", type=flags.number(0, 1000, lo_open=True),
+                        default=1.0, metavar="F", help="in (0, 1000] (default %(default)s)")
+    parser.add_argument("--json", type=flags.output_file, default=None, metavar="OUT",
+                        help="write the summary as JSON")
     parser.add_argument("--headless", action="store_true", help="no viewer")
     parser.add_argument("--http", default="127.0.0.1:8000", metavar="HOST:PORT",
                         help="where the viewer serves its page (default %(default)s)")
-    parser.add_argument("--prefix", default=keys.DEFAULT_PREFIX)
+    parser.add_argument("--prefix", type=flags.prefix, default=keys.DEFAULT_PREFIX)
     parser.add_argument("--log-dir", default=None, help="where the processes' logs go")
     # Zenoh's flags go to the server; the robots and the viewer connect to its first
     # listen endpoint (by default a free port on 127.0.0.1)
@@ -220,6 +229,15 @@ def _validate(args) -> tuple[Path, WorldMap]:
         raise WallsimError("--duration", f"expected a positive number, got {args.duration}")
     if not (math.isfinite(args.realtime_factor) and args.realtime_factor > 0):
         raise WallsimError("--realtime-factor", "expected a positive number")
+    if not args.headless:
+        from viewer.node import parse_http
+        parse_http(args.http)  # the viewer would refuse it: say so before anything starts
+    if args.log_dir is not None:
+        try:
+            Path(args.log_dir).mkdir(parents=True, exist_ok=True)
+        except (OSError, ValueError) as exc:
+            raise WallsimError("--log-dir", f"cannot make the folder: "
+                               f"{getattr(exc, 'strerror', None) or exc}") from None
     path = resolve_map(args.map)
     world_map = load_map(path)  # a bad map fails here, in one line, before any process starts
     return path, world_map

@@ -19,6 +19,7 @@ import tempfile
 import threading
 from pathlib import Path
 
+from common import args as flags
 from common.args import add_region_arguments, region_from_args, resolve_map
 from common.description import load_description
 from common.errors import WallsimError
@@ -37,6 +38,9 @@ from lab.metrics import Limits, Trajectory, episode_metrics, summarize
 from robot.controller import load_params
 from server.faults import parse_fault
 
+MAX_EPISODES = 1_000_000
+MAX_JOBS = 256
+
 EPISODE_KEYS = ("seed", "start", "success", "collisions", "found_wall_at", "wall",
                 "time_in_band", "time_in_limits", "mean_abs_error", "tracking_losses", "laps",
                 "distance_travelled")
@@ -48,19 +52,23 @@ def add_arguments(parser) -> None:
                         help="robot description (default: the shipped robot)")
     parser.add_argument("--params", default=None, metavar="FILE",
                         help="wall follower parameters (default: the shipped ones)")
-    parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--duration", type=float, default=300.0, metavar="SIM_S")
-    parser.add_argument("--seed", type=int, default=0, metavar="K")
+    parser.add_argument("--episodes", type=flags.integer(1, MAX_EPISODES), default=20,
+                        help=f"in [1, {MAX_EPISODES}] (default %(default)s)")
+    parser.add_argument("--duration", type=flags.number(0, 1e6, lo_open=True, unit="s"),
+                        default=300.0, metavar="SIM_S", help="simulated seconds per episode, "
+                        "in (0, 1e6] (default %(default)s)")
+    parser.add_argument("--seed", type=flags.seed, default=0, metavar="K",
+                        help="the first episode's seed, in [0, 2^63) (episodes K, K+1, ...)")
     add_region_arguments(parser)
     parser.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
-    parser.add_argument("--jobs", type=int, default=1, metavar="J",
+    parser.add_argument("--jobs", type=flags.integer(1, MAX_JOBS), default=1, metavar="J",
                         help="episodes run side by side (processes; servers for zenoh)")
     parser.add_argument("--fault", action="append", default=[], metavar="SENSOR:silent@T",
                         help="the sensor stops answering T simulated seconds into each "
                         "episode (ROBOT:SENSOR:silent@T also accepted); repeatable")
-    parser.add_argument("--json", default=None, metavar="OUT")
-    parser.add_argument("--csv", default=None, metavar="OUT")
-    parser.add_argument("--plot", default=None, metavar="OUT.png")
+    parser.add_argument("--json", type=flags.output_file, default=None, metavar="OUT")
+    parser.add_argument("--csv", type=flags.output_file, default=None, metavar="OUT")
+    parser.add_argument("--plot", type=flags.output_file, default=None, metavar="OUT.png")
     parser.add_argument("--log-dir", default=None, help="zenoh transport: process logs")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -79,9 +87,16 @@ def _validate(args):
         raise WallsimError("--duration", f"expected a positive number, got {args.duration}")
     if args.jobs < 1:
         raise WallsimError("--jobs", f"expected at least 1, got {args.jobs}")
-    if args.seed < 0:
-        raise WallsimError("--seed", f"expected a non-negative integer, got {args.seed}")
+    if args.seed < 0 or args.seed + args.episodes > flags.SEED_MAX + 1:
+        raise WallsimError("--seed", f"the episodes' seeds K .. K + {args.episodes - 1} must "
+                           f"be in [0, 2^63), got K = {args.seed}")
     region = region_from_args(args)
+    if args.log_dir is not None:
+        try:
+            Path(args.log_dir).mkdir(parents=True, exist_ok=True)
+        except (OSError, ValueError) as exc:
+            raise WallsimError("--log-dir", f"cannot make the folder: "
+                               f"{getattr(exc, 'strerror', None) or exc}") from None
     map_path = resolve_map(args.map)
     world_map = load_map(map_path)
     if args.plot:
@@ -96,6 +111,9 @@ def _validate(args):
 def run(args) -> int:
     map_path, world_map, region = _validate(args)
     description = load_description(args.description)
+    if not description.sensors:
+        raise WallsimError(args.description, "sensors: the wall follower needs at least one "
+                           "sonar, got none")
     params = load_params(args.params)
     faults = _fault_texts(args.fault)
     specs = [EpisodeSpec(i, args.seed + i, args.duration, region) for i in range(args.episodes)]

@@ -10,11 +10,13 @@ from pathlib import Path
 import numpy as np
 import shapely
 
+from common import args as flags
 from common.errors import WallsimError
 from common.maps import WorldMap, load_map
 
 FREE_PIXEL = 254  # map_server's conventional grey levels: white free, black occupied
 WALL_PIXEL = 0
+MIN_METRES, MAX_METRES = 1e-6, 1000.0  # --resolution and --thickness
 MAX_PIXELS = 100_000_000  # refuse to write an image this big: almost surely a wrong --resolution
 
 
@@ -30,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     render = sub.add_parser("render", help="draw a map's walls into a map_server YAML + PGM")
     render.add_argument("source", help="the map to draw (usually a vector map)")
-    render.add_argument("out", help="the map_server YAML to write")
+    render.add_argument("out", type=flags.output_file, help="the map_server YAML to write")
     render.add_argument(
         "--resolution", type=float, default=0.05, help="metres per pixel (default 0.05)"
     )
@@ -85,9 +87,11 @@ def describe(world: WorldMap) -> str:
 def run_render(args: argparse.Namespace) -> int:
     for option in ("resolution", "thickness"):
         value = getattr(args, option)
-        if not (math.isfinite(value) and value > 0):
+        if not (math.isfinite(value) and MIN_METRES <= value <= MAX_METRES):
             raise WallsimError(
-                args.source, f"--{option}: expected a positive number, got {value:g}"
+                args.source,
+                f"--{option}: expected a positive number in [{MIN_METRES:g}, {MAX_METRES:g}] m,"
+                f" got {value:g}",
             )
     world = load_map(args.source)
     out = Path(args.out)

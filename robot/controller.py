@@ -43,6 +43,7 @@ import msgspec
 
 from common import messages
 from common.errors import WallsimError
+from common.yamlfile import decode_yaml, read_file
 
 PARAMS_FILE = Path(__file__).resolve().parent / "params" / "wall_follower.yaml"
 
@@ -407,29 +408,49 @@ class WallFollower:
 RENAMED = ("min_limit", "min_range", "max_range", "max_limit")  # before: fractions of R
 
 
+# Each velocity and time parameter: (lowest, highest, lowest excluded?, unit). Checked in
+# load_params, so that a file can never make the robot send a non-finite command.
+PARAM_RANGES = {
+    "fast_linear": (0.0, 100.0, True, "m/s"),
+    "low_linear": (0.0, 100.0, True, "m/s"),
+    "angular": (0.0, 100.0, True, "rad/s"),
+    "far_angular": (0.0, 100.0, False, "rad/s"),      # or null: ``angular``
+    "corner_angular": (0.0, 100.0, False, "rad/s"),   # or null: ``angular``
+    "search_start_linear": (0.0, 100.0, True, "m/s"),
+    "search_acceleration": (0.0, 100.0, False, "m/s^2"),
+    "lost_after": (0.0, 86400.0, True, "s"),
+}
+
+
 def load_params(path: str | Path | None = None) -> ControllerParams:
-    """Controller parameters from YAML (the shipped defaults when path is None)."""
+    """Controller parameters from YAML (the shipped defaults when path is None).
+
+    Every number must be finite and in its range (PARAM_RANGES; the thresholds are ordered
+    fractions in (0, 1]); otherwise a one-line WallsimError names the file and the field.
+    YAML 1.2 floats such as ``5e-2`` are read as numbers (common/yamlfile.py).
+    """
     path = Path(path) if path is not None else PARAMS_FILE
     try:
-        params = msgspec.yaml.decode(path.read_bytes(), type=ControllerParams)
-    except FileNotFoundError:
-        raise WallsimError(path, "no such file") from None
-    except msgspec.ValidationError as exc:
-        message = str(exc)
+        params = decode_yaml(read_file(path), ControllerParams, path)
+    except WallsimError as exc:
+        message = exc.message
         for old in RENAMED:
             if f"unknown field `{old}`" in message:
                 message = f"{old}: renamed {old}_fraction (a fraction of the sonar's range R)"
         raise WallsimError(path, message) from None
-    except msgspec.DecodeError as exc:
-        raise WallsimError(path, f"invalid YAML: {exc}") from None
     fractions = (params.min_limit_fraction, params.min_range_fraction,
                  params.max_range_fraction, params.max_limit_fraction)
     if not all(0 < a < b for a, b in zip(fractions, fractions[1:] + (1.0 + 1e-12,))):
         raise WallsimError(path, "thresholds must satisfy 0 < min_limit_fraction < "
                            "min_range_fraction < max_range_fraction < max_limit_fraction <= 1")
-    for name in ("fast_linear", "low_linear", "angular", "search_start_linear"):
-        if not getattr(params, name) > 0:
-            raise WallsimError(path, f"{name}: expected a positive number")
+    for name, (lo, hi, lo_open, unit) in PARAM_RANGES.items():
+        value = getattr(params, name)
+        if value is None and name in ("far_angular", "corner_angular"):
+            continue
+        if not (math.isfinite(value) and (value > lo if lo_open else value >= lo)
+                and value <= hi):
+            raise WallsimError(path, f"{name}: expected a finite number in "
+                               f"{'(' if lo_open else '['}{lo:g}, {hi:g}] {unit}, got {value!r}")
     return params
 
 

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import msgspec
 import zenoh
 
-from common import keys
+from common import args as flags
+from common import keys, wire
 from common.description import load_description
 from common.errors import WallsimError
 from common.args import add_region_arguments, region_from_args
@@ -32,7 +33,6 @@ from common.messages import (
     Spawned,
     SpawnRequest,
     Twist,
-    decode,
     encode,
 )
 from common.session import (
@@ -57,24 +57,50 @@ class SpawnRefused(WallsimError):
 
 
 class LatestReadings:
-    """The newest Range of each sonar; filled by a Zenoh callback, read by the loop."""
+    """The newest Range of each sonar; filled by a Zenoh callback, read by the loop.
 
-    def __init__(self):
+    Only the described sonars are kept, and only readings that decode within the limits
+    (common/wire.py) with a finite stamp, a seq >= 0 and a range that is not NaN: anything
+    else is dropped, counted in ``rejected`` and logged once in a while.
+    """
+
+    def __init__(self, sensors=None):
         self._lock = threading.Lock()
         self._latest: dict[str, Range] = {}
+        self.sensors = None if sensors is None else frozenset(sensors)
         self.arrived = threading.Event()
         self.rejected = 0
         self._log = RateLimitedLog(log)
 
+    def _drop(self, key: str, why: str) -> None:
+        self.rejected += 1
+        self._log.warning("bad_range", f"dropped a bad Range on {wire.echo(key)}: "
+                          f"{wire.clip(why)}", self.rejected)
+
     def on_sample(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
         try:
-            reading = decode(sample.payload.to_bytes(), Range)
-        except msgspec.DecodeError as exc:
-            self.rejected += 1
-            self._log.warning("bad_range", f"dropped a bad Range on {sample.key_expr}: {exc}",
-                              self.rejected)
+            self._on_sample(key, sample.payload)
+        except Exception as exc:  # never let one sample take the callback thread down
+            self._drop(key, f"{type(exc).__name__}: {exc}")
+
+    def _on_sample(self, key: str, payload) -> None:
+        name = key.rsplit("/", 1)[-1]
+        if self.sensors is not None and name not in self.sensors:
+            self._drop(key, "not one of this robot's sonars")
             return
-        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        limit = wire.CLIENT_LIMITS[Range].max_bytes
+        if len(payload) > limit:
+            self._drop(key, f"payload of {len(payload)} bytes, more than {limit}")
+            return
+        try:
+            reading = wire.client_decode(payload.to_bytes(), Range)
+        except (wire.PayloadRefused, msgspec.DecodeError) as exc:
+            self._drop(key, str(exc))
+            return
+        if not math.isfinite(reading.stamp) or reading.seq < 0 or math.isnan(reading.range):
+            self._drop(key, "a stamp that is not finite, a negative seq or a NaN range")
+            return
         with self._lock:
             self._latest[name] = reading
         self.arrived.set()
@@ -103,27 +129,33 @@ class RobotNode:
         self.options = options
         self.prefix = options.prefix
         self.robot_id: str | None = None
-        self.readings = LatestReadings()
+        self.readings = LatestReadings(s.name for s in description.sensors)
         self._periods = pilot.readings.periods
         self._entities: list = []  # keep every declared entity referenced
 
     # ------------------------------------------------------------------ life cycle
+    def spawn_key(self, robot_id: str | None) -> str:
+        """A robot with an id asks on its own key (which an ACL can allow it alone)."""
+        return (keys.robot_spawn_key(self.prefix, robot_id) if robot_id is not None
+                else keys.spawn_key(self.prefix))
+
     def spawn(self, stop: threading.Event) -> Spawned:
         """Ask the server for a body, retrying until it answers (or refuses)."""
-        request = SpawnRequest(self.options.robot_id, self.description, self.options.region,
-                               None, self.options.seed)
+        asked = self.options.robot_id
+        request = SpawnRequest(asked, self.description, self.options.region, None,
+                               self.options.seed)
+        key = self.spawn_key(asked)
         deadline = time.monotonic() + self.options.spawn_timeout
         while not stop.is_set():
-            for reply in self.session.get(keys.spawn_key(self.prefix), payload=encode(request),
-                                          timeout=2.0):
+            for reply in self.session.get(key, payload=encode(request), timeout=2.0):
                 if reply.ok is not None:
-                    spawned = decode(reply.ok.payload.to_bytes(), Spawned)
+                    spawned = _spawned(reply.ok.payload.to_bytes(), asked)
                     self._attach(spawned.id)
                     return spawned
                 raise SpawnRefused("spawn", _error_text(reply.err.payload.to_bytes()))
             if time.monotonic() > deadline:
-                raise WallsimError("spawn", f"no server answered on {keys.spawn_key(self.prefix)}"
-                                   f" within {self.options.spawn_timeout:g} s")
+                raise WallsimError("spawn", f"no server answered on {key} within "
+                                   f"{self.options.spawn_timeout:g} s")
             stop.wait(0.5)
         raise Stopped()
 
@@ -191,14 +223,18 @@ class RobotNode:
         request = SpawnRequest(self.robot_id, self.description, self.options.region, None,
                                self.options.seed)
         try:
-            replies = list(self.session.get(keys.spawn_key(self.prefix),
+            replies = list(self.session.get(self.spawn_key(self.robot_id),
                                             payload=encode(request), timeout=1.0))
         except zenoh.ZError:
             return False
         for reply in replies:
             if reply.ok is None:
                 return False  # e.g. a duplicate id: the server still has the body
-            spawned = decode(reply.ok.payload.to_bytes(), Spawned)
+            try:
+                spawned = _spawned(reply.ok.payload.to_bytes(), self.robot_id)
+            except WallsimError as exc:
+                log.warning("%s: %s", self.robot_id, exc)
+                return False
             self.pilot.reset()
             log.info("%s: the server had lost the body: spawned again at (%.3f, %.3f, %.3f)",
                      self.robot_id, spawned.pose.x, spawned.pose.y, spawned.pose.theta)
@@ -235,7 +271,7 @@ class RobotNode:
             return
         try:
             self._cmd.put(encode(Twist(0.0, 0.0)))
-            for _ in self.session.get(keys.delete_key(self.prefix),
+            for _ in self.session.get(keys.robot_delete_key(self.prefix, self.robot_id),
                                       payload=encode(DeleteRequest(self.robot_id)), timeout=1.0):
                 break
         except zenoh.ZError as exc:
@@ -245,33 +281,53 @@ class RobotNode:
         self._entities = []
 
 
-def _error_text(payload: bytes) -> str:
+def _spawned(payload: bytes, asked: str | None) -> Spawned:
+    """The server's spawn reply, checked: a valid id (the one asked for), a finite pose."""
     try:
-        return decode(payload, Error).error
-    except msgspec.DecodeError:
-        return payload.decode("utf-8", "replace")
+        spawned = wire.client_decode(payload, Spawned)
+    except (wire.PayloadRefused, msgspec.DecodeError) as exc:
+        raise WallsimError("spawn", wire.clip(f"the server's reply did not decode: {exc}")) \
+            from None
+    pose = spawned.pose
+    if not keys.valid_robot_id(spawned.id) or (asked is not None and spawned.id != asked) \
+            or not all(map(math.isfinite, (pose.x, pose.y, pose.theta))):
+        raise WallsimError("spawn", f"the server's reply names {wire.echo(spawned.id)} at a "
+                           "pose that is not finite, or not the id asked for")
+    return spawned
+
+
+def _error_text(payload: bytes) -> str:
+    """An error reply's reason, cut short (whatever the payload holds)."""
+    try:
+        return wire.clip(wire.client_decode(payload, Error).error)
+    except (wire.PayloadRefused, msgspec.DecodeError):
+        return wire.clip(payload[:1000].decode("utf-8", "replace"))
 
 
 # ---------------------------------------------------------------------- CLI
 def add_arguments(parser) -> None:
-    parser.add_argument("--id", default=None, help="robot id (default: the server names it)")
+    parser.add_argument("--id", type=flags.robot_id, default=None,
+                        help="robot id (default: the server names it)")
     parser.add_argument("--description", default=None, metavar="FILE",
                         help="robot description YAML (default: the shipped default robot)")
     parser.add_argument("--params", default=None, metavar="FILE",
                         help="wall follower parameters YAML (default: the shipped defaults)")
     add_region_arguments(parser)
-    parser.add_argument("--seed", type=int, default=None, help="start pose seed")
-    parser.add_argument("--prefix", default=keys.DEFAULT_PREFIX)
-    parser.add_argument("--spawn-timeout", type=float, default=30.0, metavar="S",
-                        help="wall seconds to wait for a server (default %(default)s)")
+    parser.add_argument("--seed", type=flags.seed, default=None,
+                        help="start pose seed, in [0, 2^63)")
+    parser.add_argument("--prefix", type=flags.prefix, default=keys.DEFAULT_PREFIX)
+    parser.add_argument("--spawn-timeout", type=flags.number(0, 86400, unit="s"), default=30.0,
+                        metavar="S", help="wall seconds to wait for a server, in [0, 86400] "
+                        "(default %(default)s)")
     add_zenoh_arguments(parser, default_mode="client", default_connect=[DEFAULT_ENDPOINT])
 
 
 def run(args) -> int:
     setup_logging()
-    if args.id is not None and not keys.valid_robot_id(args.id):
-        raise WallsimError("--id", f"invalid robot id {args.id!r}")
     description = load_description(args.description)
+    if not description.sensors:
+        raise WallsimError(args.description or "description", "sensors: the wall follower "
+                           "needs at least one sonar, got none")
     pilot = Pilot(description, load_params(args.params))
     options = RobotOptions(args.prefix, args.id, region_from_args(args), args.seed,
                            args.spawn_timeout)

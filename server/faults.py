@@ -11,6 +11,7 @@ import re
 from dataclasses import dataclass
 
 from common.errors import WallsimError
+from common.wire import echo
 
 KINDS = ("silent",)
 _FORM = re.compile(r"^(?P<robot>[^:]+):(?P<sensor>[^:]+):(?P<kind>[a-z_]+)@(?P<at>[^@]+)$")
@@ -30,9 +31,9 @@ class Fault:
 def parse_fault(text: str) -> Fault:
     match = _FORM.match(text)
     if not match:
-        raise WallsimError("--fault", f"expected ROBOT:SENSOR:silent@T, got {text!r}")
+        raise WallsimError("--fault", f"expected ROBOT:SENSOR:silent@T, got {echo(text)}")
     if match["kind"] not in KINDS:
-        raise WallsimError("--fault", f"unknown fault kind {match['kind']!r} (known: "
+        raise WallsimError("--fault", f"unknown fault kind {echo(match['kind'])} (known: "
                            f"{', '.join(KINDS)})")
     try:
         after = float(match["at"])
@@ -40,5 +41,5 @@ def parse_fault(text: str) -> Fault:
         after = math.nan
     if not math.isfinite(after) or after < 0:
         raise WallsimError("--fault", f"T must be a non-negative number of seconds, got "
-                           f"{match['at']!r}")
+                           f"{echo(match['at'])}")
     return Fault(match["robot"], match["sensor"], match["kind"], after)

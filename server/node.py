@@ -5,24 +5,32 @@ liveliness), steps the engine in fixed physics ticks paced by the wall clock, an
 what the tick produced. Handlers are channels polled from the loop, never callbacks, so no
 lock is needed and a slow client can never stall the simulation. The queryables' handlers
 are in server/requests.py, the publishers in server/outputs.py.
+
+World changes (spawn, delete, move, reset, a robot's token gone, an orphan body) wait in one
+queue, in arrival order, and each loop turn applies them for at most ``CHANGE_BUDGET`` of
+wall time (at least one), so a storm of requests delays its own replies, never the clock.
+Every input is decoded within the limits of common/wire.py; anything a handler raises is
+counted (``internal_error``), logged once in a while, and the loop goes on.
 """
 
 from __future__ import annotations
 
+import argparse
 import logging
 import math
 import queue
 import threading
 import time
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 
 import msgspec
 import zenoh
 
-from common import keys
-from common.args import check_positive
-from common.description import load_description, validate_description
-from common.logs import Rejections, setup_logging
+from common import args as flags
+from common import keys, wire
+from common.description import MAX_RATE, load_description, validate_description
+from common.logs import RateLimitedLog, Rejections, setup_logging
 from common.maps import WorldMap, load_map
 from common.messages import (
     RobotDescription,
@@ -32,6 +40,7 @@ from common.messages import (
     decode,
     is_finite,
 )
+from common.wire import echo
 from common.session import (
     DEFAULT_ENDPOINT,
     add_zenoh_arguments,
@@ -42,13 +51,14 @@ from common.session import (
 from server.engine import World
 from server.faults import parse_fault
 from server.outputs import Outputs
-from server.requests import Requests
+from server.requests import Requests, check_pose, check_seed, clip_region, key_id
 
 log = logging.getLogger("wallsim.server")
 
 MAX_CATCH_UP = 0.25  # s of simulated time: further behind than this, the clock re-anchors
-CHANNEL_DEPTH = 65536
 LATE_COMMANDS = 2.0  # wall s after a delete during which its robot's commands are dropped quietly
+CHANGE_BUDGET = 0.004  # wall s of world changes per loop turn (at least one change a turn)
+ORPHAN_CHECK = 0.25    # wall s between looks for bodies without a token
 
 
 @dataclass
@@ -60,6 +70,8 @@ class ServerOptions:
     default_description: RobotDescription | None = None
     lockstep: bool = False
     lockstep_timeout: float = 1.0  # wall s a live robot may take to answer a sensor tick
+    orphan_grace: float = 5.0  # wall s a body may go without a token before it is deleted
+    limits: dict[str, wire.Limits] = field(default_factory=lambda: dict(wire.SERVER_LIMITS))
 
 
 class ServerNode:
@@ -70,22 +82,26 @@ class ServerNode:
         self.prefix = p = options.prefix
         self.default_description = options.default_description or load_description()
         self.rejected = Rejections(log)
+        self._errors = RateLimitedLog(log)  # internal errors: with their traceback
+        self.changes: deque = deque()  # (function, args): world changes waiting their turn
         # lockstep must lose nothing (a lost reading stalls a tick); otherwise, the newest wins
         congestion = (zenoh.CongestionControl.BLOCK if options.lockstep
                       else zenoh.CongestionControl.DROP)
         self.outputs = Outputs(session, p, congestion)
-        self.requests = Requests(self)
+        self.requests = Requests(self, options.limits)
         self._reset_clock = True  # (re)anchor the pacing on the next loop turn
         self._next_robot_number = 0
         # commands land in a queue the loop can block on (lockstep waits for answers)
         self._command_queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._commands = session.declare_subscriber(
-            keys.any_robot(p, "cmd_vel"),
-            lambda sample: self._command_queue.put((str(sample.key_expr),
-                                                   sample.payload.to_bytes())))
+        self._command_limit = options.limits["cmd_vel"].max_bytes
+        self._commands = session.declare_subscriber(keys.any_robot(p, "cmd_vel"),
+                                                    self._on_command_sample)
         self._tokens: set[str] = set()        # ids whose liveliness token is present
         self._spawned_at: dict[str, float] = {}  # wall time of each spawn, for lockstep
-        self._deleted_at: dict[str, float] = {}  # wall time of each delete (late commands)
+        self._deleted_at: dict[str, float] = {}  # wall time of each delete, oldest first
+        self._untokened: dict[str, float] = {}   # bodies without a token yet, oldest first
+        self.static: set[str] = set()  # bodies no client owns (the orphan rule skips them)
+        self._next_orphan_check = 0.0
         self._answers: dict[str, int] = {}    # lockstep: robot id -> the seq it must answer
         self._alive = session.liveliness().declare_subscriber(keys.any_alive(p),
                                                               zenoh.handlers.FifoChannel(4096),
@@ -192,32 +208,80 @@ class ServerNode:
         self._on_command(key, data)
 
     def poll(self) -> None:
-        """Handle everything that arrived since the last tick."""
+        """Handle everything that arrived since the last tick; apply queued world changes
+        for at most ``CHANGE_BUDGET``."""
         while (sample := self._alive.try_recv()) is not None:
-            self._on_liveliness(sample)
+            self._guarded("liveliness", self._on_liveliness, sample)
         while True:
             try:
                 key, data = self._command_queue.get_nowait()
             except queue.Empty:
                 break
-            self._on_command(key, data)
-        self.requests.poll()
+            self._guarded("cmd_vel", self._on_command, key, data)
+        self._guarded("queries", self.requests.poll)
+        now = time.monotonic()
+        if now >= self._next_orphan_check:
+            self._next_orphan_check = now + ORPHAN_CHECK
+            self._find_orphans(now)
+        self.apply_changes(now + CHANGE_BUDGET)
+
+    def apply_changes(self, deadline: float) -> int:
+        """Apply queued world changes, oldest first, until ``deadline`` (at least one)."""
+        done = 0
+        changes = self.changes
+        while changes:
+            function, arguments = changes.popleft()
+            self._guarded("world change", function, *arguments)
+            done += 1
+            if time.monotonic() >= deadline:
+                break
+        return done
+
+    def _guarded(self, where: str, function, *arguments) -> None:
+        """Call a handler; whatever it raises is counted and logged, never propagated."""
+        try:
+            function(*arguments)
+        except Exception as exc:
+            self.internal_error(where, exc)
+
+    def internal_error(self, where: str, exc: BaseException) -> None:
+        """A handler raised: count it, log it (with its traceback) once in a while."""
+        self.rejected.counts["internal_error"] += 1
+        self._errors.warning("internal_error", f"internal error in {where}: "
+                             f"{type(exc).__name__}: {wire.clip(str(exc))}",
+                             self.rejected.counts["internal_error"], exc_info=exc)
 
     # ------------------------------------------------------------------ inputs
-    def _on_command(self, key: str, data: bytes) -> None:
+    def _on_command_sample(self, sample: zenoh.Sample) -> None:
+        """Zenoh's callback: queue the command for the loop (an oversized one by its size
+        only: it is never copied)."""
+        payload = sample.payload
+        size = len(payload)
+        self._command_queue.put((str(sample.key_expr), payload.to_bytes()
+                                 if size <= self._command_limit else size))
+
+    def _on_command(self, key: str, data: bytes | int) -> None:
         robot_id = keys.robot_id_of(key, self.prefix)
+        where = echo(key)
+        if isinstance(data, int):
+            self.rejected.count("too_large", f"{where}: payload of {data} bytes, more than "
+                                f"{self._command_limit}")
+            return
         try:
-            twist = decode(data, Twist)
+            twist = wire.decode(data, Twist, self.options.limits["cmd_vel"])
+        except wire.PayloadRefused as exc:
+            self.rejected.count(exc.reason, f"{where}: {exc}")
+            return
         except msgspec.DecodeError as exc:
-            self.rejected.count("malformed", f"{key}: {exc}")
+            self.rejected.count("malformed", wire.clip(f"{where}: {exc}"))
             return
         if not is_finite(twist.linear, twist.angular):
-            self.rejected.count("non_finite", f"{key}: {twist.linear}, {twist.angular}")
+            self.rejected.count("non_finite", f"{where}: {twist.linear}, {twist.angular}")
             return
         if robot_id not in self.world:
             if time.monotonic() - self._deleted_at.get(robot_id, -math.inf) > LATE_COMMANDS:
-                self.rejected.count("unknown_robot", key)
-            return  # a last stop command that the delete overtook is not an error
+                self.rejected.count("unknown_robot", where)
+            return  # a last stop command that the delete overtook is not an error (uncounted)
         if self.options.lockstep and robot_id in self._answers:
             if twist.seq != self._answers[robot_id]:
                 return  # an answer to an earlier tick: the robot is catching up
@@ -226,31 +290,72 @@ class ServerNode:
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         robot_id = keys.robot_id_of(str(sample.key_expr), self.prefix)
+        if not keys.valid_robot_id(robot_id or ""):
+            return  # no body can have that id: nothing to track
         if sample.kind == zenoh.SampleKind.PUT:
             self._tokens.add(robot_id)
+            self._untokened.pop(robot_id, None)
             return
         self._tokens.discard(robot_id)
         if robot_id in self.world:
+            self.changes.append((self._token_gone, (robot_id,)))
+
+    def _token_gone(self, robot_id: str) -> None:
+        if robot_id in self.world and robot_id not in self._tokens:
             self.remove_robot(robot_id, "its liveliness token is gone")
+
+    def _find_orphans(self, now: float) -> None:
+        """Bodies that had no token for ``orphan_grace``: their client died between the
+        spawn reply and its token (or never meant to have one). Queue their deletion."""
+        grace = self.options.orphan_grace
+        if grace <= 0:
+            return
+        while self._untokened:
+            robot_id, since = next(iter(self._untokened.items()))
+            if now - since <= grace:
+                break  # oldest first: the rest are younger
+            del self._untokened[robot_id]
+            self.changes.append((self._orphan_gone, (robot_id, since)))
+
+    def _orphan_gone(self, robot_id: str, since: float) -> None:
+        if (robot_id in self.world and robot_id not in self._tokens
+                and robot_id not in self.static and self._spawned_at.get(robot_id) == since):
+            self.remove_robot(robot_id, f"no liveliness token within "
+                              f"{self.options.orphan_grace:g} s of its spawn")
 
     # ------------------------------------------------------------------ world changes
     def status(self) -> ServerStatus:
         return ServerStatus(self.world.map.name, self.world.robot_ids, self.world.sim_time,
                             self.options.realtime_factor, dict(self.rejected.counts))
 
-    def spawn_robot(self, request: SpawnRequest) -> str:
-        robot_id = request.id if request.id is not None else self._new_robot_id()
+    def reset_world(self, seed: int | None) -> None:
+        self.world.reset(seed)
+        self._reset_clock = True
+        log.info("reset: simulated time 0, seed %d", self.world.seed)
+
+    def spawn_robot(self, request: SpawnRequest, key_robot: str | None = None,
+                    static: bool = False) -> str:
+        """Check a spawn request at the boundary, then make the body (ValueError or
+        WallsimError says why not). ``key_robot``: the id of the key it came on
+        (``P/robots/<id>/spawn``). A ``static`` body has no client: it is never taken for
+        an orphan (bodies a server makes itself, e.g. for ROS-driven robots)."""
+        robot_id = key_id(request.id, key_robot)
+        if robot_id is None:
+            robot_id = self._new_robot_id()
         if not keys.valid_robot_id(robot_id):
-            raise ValueError(f"invalid robot id {robot_id!r}: use letters, digits, '_', '-', "
-                             "'.', at most 64, not 'spawn', 'delete' or 'move'")
+            raise ValueError(f"invalid robot id {echo(robot_id)}: use letters, digits, '_', "
+                             "'-', '.', at most 64, not 'spawn', 'delete' or 'move'")
         description = request.description or self.default_description
         if request.description is not None:
-            validate_description(description, "description")
+            validate_description(description, "description",
+                                 max_rate=1.0 / self.world.tick_dt)
+        bounds = self.world.map.bounds
         region = request.region
-        if region is not None and not is_finite(*region.x, *region.y):
-            raise ValueError("region: limits must be finite")
-        if request.seed is not None and not 0 <= request.seed < 2**63:
-            raise ValueError(f"seed: expected an integer in [0, 2^63), got {request.seed}")
+        if region is not None:
+            region = clip_region(region, bounds)
+        if request.pose is not None:
+            check_pose(request.pose, bounds, "pose")
+        check_seed(request.seed)
         if robot_id in self.world:
             raise ValueError(f"duplicate robot id {robot_id!r}")
         self.outputs.add_robot(robot_id, description)  # first: no body without publishers
@@ -260,7 +365,12 @@ class ServerNode:
         except Exception:
             self.outputs.remove_robot(robot_id)
             raise
-        self._spawned_at[robot_id] = time.monotonic()
+        now = time.monotonic()
+        self._spawned_at[robot_id] = now
+        if static:
+            self.static.add(robot_id)
+        elif robot_id not in self._tokens:
+            self._untokened[robot_id] = now
         pose = placement.pose
         how = (f", default pose after {placement.tries} tries" if placement.fallback else "")
         log.info("spawned %s at (%.3f, %.3f, %.3f)%s", robot_id, pose.x, pose.y, pose.theta, how)
@@ -276,56 +386,98 @@ class ServerNode:
     def remove_robot(self, robot_id: str, why: str) -> None:
         self.world.remove(robot_id)
         now = time.monotonic()
-        self._deleted_at = {rid: t for rid, t in self._deleted_at.items()
-                            if now - t <= LATE_COMMANDS}
-        self._deleted_at[robot_id] = now
+        deleted = self._deleted_at
+        while deleted:  # oldest first: drop those past LATE_COMMANDS
+            oldest, at = next(iter(deleted.items()))
+            if now - at <= LATE_COMMANDS:
+                break
+            del deleted[oldest]
+        deleted.pop(robot_id, None)
+        deleted[robot_id] = now
         self._answers.pop(robot_id, None)
         self._spawned_at.pop(robot_id, None)
+        self._untokened.pop(robot_id, None)
+        self.static.discard(robot_id)
         self.outputs.remove_robot(robot_id)
         log.info("deleted %s (%s)", robot_id, why)
 
 
 # ---------------------------------------------------------------------- CLI
+MAX_PAYLOAD = 64 * wire.MIB  # the largest --max-payload
+
+
+def payload_limit(text: str) -> tuple[str | None, int]:
+    """``--max-payload [KEY=]BYTES``: (the key's last chunk or None for every key, bytes)."""
+    kind, sep, size = text.rpartition("=")
+    if sep and kind not in wire.SERVER_LIMITS:
+        raise argparse.ArgumentTypeError(f"expected KEY=BYTES with KEY one of "
+                                         f"{', '.join(wire.SERVER_LIMITS)}, got {echo(kind, 40)}")
+    return (kind or None), flags.integer(64, MAX_PAYLOAD)(size)
+
+
+def limits_from_args(given: list[tuple[str | None, int]]) -> dict[str, wire.Limits]:
+    limits = dict(wire.SERVER_LIMITS)
+    for kind, size in given:  # in order: a later flag wins
+        for name in ([kind] if kind else list(limits)):
+            limits[name] = wire.Limits(size, limits[name].max_depth, limits[name].max_length)
+    return limits
+
+
 def add_arguments(parser) -> None:
     parser.add_argument("--map", required=True, metavar="PATH", help="vector or map_server map")
-    parser.add_argument("--prefix", default=keys.DEFAULT_PREFIX, help="key prefix (default "
-                        "%(default)s)")
-    parser.add_argument("--seed", type=int, default=0, help="world seed (default %(default)s)")
-    parser.add_argument("--realtime-factor", type=float, default=1.0, metavar="F",
-                        help="simulated seconds per wall second; 0 = as fast as possible")
-    parser.add_argument("--cmd-timeout", type=float, default=0.5, metavar="S",
-                        help="simulated seconds without a command before a robot stops")
-    parser.add_argument("--physics-rate", type=float, default=50.0, metavar="HZ")
-    parser.add_argument("--odom-rate", type=float, default=10.0, metavar="HZ")
+    parser.add_argument("--prefix", type=flags.prefix, default=keys.DEFAULT_PREFIX,
+                        help="key prefix (default %(default)s)")
+    parser.add_argument("--seed", type=flags.seed, default=0,
+                        help="world seed, in [0, 2^63) (default %(default)s)")
+    parser.add_argument("--realtime-factor", type=flags.number(0, 1000), default=1.0,
+                        metavar="F", help="simulated seconds per wall second, in [0, 1000]; "
+                        "0 = as fast as possible")
+    parser.add_argument("--cmd-timeout", type=flags.number(0, 86400, unit="s"), default=0.5,
+                        metavar="S", help="simulated seconds without a command before a robot "
+                        "stops, in [0, 86400]; 0 = never (default %(default)s)")
+    parser.add_argument("--physics-rate", type=flags.number(1, MAX_RATE, unit="Hz"),
+                        default=50.0, metavar="HZ",
+                        help=f"physics ticks per simulated second, in [1, {MAX_RATE:g}] "
+                        "(default %(default)s)")
+    parser.add_argument("--odom-rate", type=flags.number(0.1, MAX_RATE, unit="Hz"),
+                        default=10.0, metavar="HZ", help="odometry per simulated second, "
+                        f"in [0.1, {MAX_RATE:g}] (default %(default)s)")
     parser.add_argument("--description", default=None, metavar="FILE",
                         help="the robot spawned when a request names none")
     parser.add_argument("--lockstep", action="store_true",
                         help="each sensor tick waits for every live robot's answer")
-    parser.add_argument("--lockstep-timeout", type=float, default=1.0, metavar="S",
-                        help="wall seconds a robot may take to answer (default %(default)s)")
+    parser.add_argument("--lockstep-timeout", type=flags.number(0, 3600, lo_open=True,
+                                                                unit="s"),
+                        default=1.0, metavar="S", help="wall seconds a robot may take to "
+                        "answer, in (0, 3600] (default %(default)s)")
     parser.add_argument("--fault", action="append", default=[], metavar="ROBOT:SENSOR:silent@T",
                         help="the sensor stops answering T simulated seconds after the "
                         "robot's spawn (ROBOT may be '*'); repeatable")
+    parser.add_argument("--orphan-grace", type=flags.number(0, 86400, unit="s"), default=5.0,
+                        metavar="S", help="wall seconds a body may go without its client's "
+                        "liveliness token before it is deleted, in [0, 86400]; 0 = never "
+                        "(default %(default)s)")
+    parser.add_argument("--max-payload", type=payload_limit, action="append", default=[],
+                        metavar="[KEY=]BYTES", help="the largest payload accepted on every "
+                        f"key, or on one ({', '.join(wire.SERVER_LIMITS)}), in [64, "
+                        f"{MAX_PAYLOAD}] bytes; repeatable (defaults: docs/protocol.md)")
     add_zenoh_arguments(parser, default_mode="router", default_listen=[DEFAULT_ENDPOINT])
 
 
 def run(args) -> int:
     setup_logging()
-    check_positive(args.realtime_factor, "--realtime-factor", allow_zero=True)
-    check_positive(args.cmd_timeout, "--cmd-timeout", allow_zero=True)
-    check_positive(args.physics_rate, "--physics-rate")
-    check_positive(args.odom_rate, "--odom-rate")
-    check_positive(args.lockstep_timeout, "--lockstep-timeout")
     world_map: WorldMap = load_map(args.map)
-    description = load_description(args.description)
+    description = load_description(args.description, max_rate=args.physics_rate)
     faults = [parse_fault(text) for text in args.fault]
     world = World(world_map, physics_rate=args.physics_rate, seed=args.seed,
                   cmd_timeout=args.cmd_timeout or None, faults=faults)
+    options = ServerOptions(args.prefix, args.realtime_factor, args.odom_rate,
+                            default_description=description, lockstep=args.lockstep,
+                            lockstep_timeout=args.lockstep_timeout,
+                            orphan_grace=args.orphan_grace,
+                            limits=limits_from_args(args.max_payload))
     stop = stop_on_signals()
     with open_session(config_from_args(args)) as session:
-        options = ServerOptions(args.prefix, args.realtime_factor, args.odom_rate,
-                                default_description=description, lockstep=args.lockstep,
-                                lockstep_timeout=args.lockstep_timeout)
         node = ServerNode(session, world, options)
         log.info("serving map %r (%d segments) on prefix %r, realtime factor %g%s",
                  world_map.name, len(world_map.segments), args.prefix, args.realtime_factor,

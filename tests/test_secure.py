@@ -140,8 +140,14 @@ def matching(publisher: zenoh.Publisher) -> zenoh.Publisher:
 
 
 def spawn(session: zenoh.Session, robot_id: str, x: float, y: float, theta: float) -> None:
-    answer = query(session, keys.spawn_key(P), SpawnRequest(id=robot_id, pose=Pose(x, y, theta)))
+    """A robot spawns its own body, on its own key (the shared key is denied to robots)."""
+    answer = query(session, keys.robot_spawn_key(P, robot_id),
+                   SpawnRequest(id=robot_id, pose=Pose(x, y, theta)))
     assert answer is not None and answer[0] == "ok", answer
+
+
+def delete(session: zenoh.Session, robot_id: str):
+    return query(session, keys.robot_delete_key(P, robot_id), b"")
 
 
 # ---------------------------------------------------------------------- (a)
@@ -212,17 +218,19 @@ def test_a_client_without_credentials_cannot_connect_or_do_anything(router, tmp_
     server = router.open("server")
     try:
         answer = server.declare_queryable(  # noqa: F841 (kept: dropping it undeclares it)
-            keys.spawn_key(P), lambda q: (q.reply(keys.spawn_key(P), b""), q.drop()))
+            keys.any_robot(P, "spawn"), lambda q: (q.reply(str(q.key_expr), b""), q.drop()))
         robot1 = router.open("robot1")
         try:  # the real robot1 is answered
-            until(lambda: query(robot1, keys.spawn_key(P), timeout=2.0), what="a spawn reply")
+            until(lambda: query(robot1, keys.robot_spawn_key(P, "robot1"), timeout=2.0),
+                  what="a spawn reply")
         finally:
             robot1.close()
         mixed = zenoh.open(router.config("robot1", **{
             "transport/link/tls/connect_certificate": str(certs / "robot2.pem"),
             "transport/link/tls/connect_private_key": str(certs / "robot2.key")}))
         try:
-            assert query(mixed, keys.spawn_key(P), timeout=2.0) is None
+            for robot_id in ("robot1", "robot2"):
+                assert query(mixed, keys.robot_spawn_key(P, robot_id), timeout=2.0) is None
         finally:
             mixed.close()
     finally:
@@ -260,8 +268,54 @@ def test_a_robot_cannot_drive_another_robots_body(server):
             assert odom.linear == 0.0 and odom.angular == 0.0, odom
         assert math.hypot(later.x - still.x, later.y - still.y) < 1e-9
         assert abs(later.theta - still.theta) < 1e-9
-        query(robot2, keys.delete_key(P), DeleteRequest("robot2"))
-        query(robot1, keys.delete_key(P), DeleteRequest("robot1"))
+        assert delete(robot2, "robot2")[0] == "ok"
+        assert delete(robot1, "robot1")[0] == "ok"
+    finally:
+        robot1.close()
+        robot2.close()
+
+
+# ---------------------------------------------------------------------- (d')
+def test_a_robot_cannot_delete_move_or_take_another_robots_body(server):
+    """Issue 12: robot1 could delete robot2's body and spawn its own "robot2" through the
+    shared keys. Now robots ask on their own keys only, and the server refuses a payload
+    that names another id."""
+    secure, viewer = server
+    robot1, robot2 = secure.open("robot1"), secure.open("robot2")
+    try:
+        spawn(robot2, "robot2", 2.25, 7.0, math.pi / 2)
+        spawn(robot1, "robot1", 9.5, 3.0, math.pi / 2)
+        before = status(viewer).rejected
+        # the router drops these: no reply at all, and nothing reaches the server
+        for key, payload in (
+                (keys.delete_key(P), DeleteRequest("robot2")),
+                (keys.robot_delete_key(P, "robot2"), b""),
+                (keys.move_key(P), MoveRequest("robot2", Pose(2.25, 8.0, 0.0))),
+                (keys.robot_move_key(P, "robot2"), MoveRequest("robot2", Pose(2.25, 8.0, 0.0))),
+                (keys.spawn_key(P), SpawnRequest(id="robot3")),
+                (keys.robot_spawn_key(P, "robot3"), SpawnRequest(id="robot3"))):
+            assert query(robot1, key, payload, timeout=2.0) is None, key
+        # its own keys, with another robot's id in the payload: refused by the server
+        for key, payload in (
+                (keys.robot_delete_key(P, "robot1"), DeleteRequest("robot2")),
+                (keys.robot_move_key(P, "robot1"), MoveRequest("robot2", Pose(2.25, 8.0, 0.0))),
+                (keys.robot_spawn_key(P, "robot1"), SpawnRequest(id="robot2"))):
+            kind, data = query(robot1, key, payload)
+            assert kind == "err" and b"differ" in data, (key, data)
+        assert sorted(status(viewer).robots) == ["robot1", "robot2"]
+        after = status(viewer).rejected
+        assert {k: after[k] - before.get(k, 0) for k in after if after[k] != before.get(k, 0)} \
+            == {"delete": 1, "move": 1, "spawn": 1}
+        # robot1 may move and delete its own body; robot2, once gone, may come back
+        answer = query(robot1, keys.robot_move_key(P, "robot1"),
+                       MoveRequest("robot1", Pose(9.5, 4.0, 0.0)))
+        assert answer is not None and answer[0] == "ok", answer
+        assert delete(robot2, "robot2")[0] == "ok"
+        assert query(robot1, keys.robot_spawn_key(P, "robot1"), SpawnRequest(id="robot2"),
+                     timeout=2.0)[0] == "err"  # still not robot2's to take
+        spawn(robot2, "robot2", 2.25, 7.0, math.pi / 2)
+        assert delete(robot2, "robot2")[0] == "ok"
+        assert delete(robot1, "robot1")[0] == "ok"
     finally:
         robot1.close()
         robot2.close()
@@ -279,13 +333,16 @@ def test_the_viewer_reads_but_cannot_change_the_world(server):
         assert query(viewer, keys.move_key(P),
                      MoveRequest("robot2", Pose(2.25, 8.0, 0.0))) is None
         assert query(viewer, keys.reset_key(P), b"") is None
+        for key in (keys.robot_spawn_key(P, "intruder"), keys.robot_delete_key(P, "robot2"),
+                    keys.robot_move_key(P, "robot2")):
+            assert query(viewer, key, b"") is None, key
         assert status(viewer).robots == ["robot2"]  # nothing spawned, nothing deleted
         # what it may ask
         for key in (keys.map_key(P), keys.description_key(P, "robot2"),
                     keys.any_robot(P, "description")):
             answer = query(viewer, key)
             assert answer is not None and answer[0] == "ok", key
-        query(robot2, keys.delete_key(P), DeleteRequest("robot2"))
+        assert delete(robot2, "robot2")[0] == "ok"
     finally:
         robot2.close()
 
@@ -296,7 +353,9 @@ class FakeServer:
     b"server") and its subscribers, all on FIFO channels so that arrival order shows."""
 
     QUERYABLES = (keys.map_key(P), keys.spawn_key(P), keys.delete_key(P), keys.move_key(P),
-                  keys.status_key(P), keys.reset_key(P), keys.any_robot(P, "description"))
+                  keys.status_key(P), keys.reset_key(P), keys.any_robot(P, "description"),
+                  keys.any_robot(P, "spawn"), keys.any_robot(P, "delete"),
+                  keys.any_robot(P, "move"))
 
     def __init__(self, session: zenoh.Session):
         self.session = session
@@ -343,9 +402,12 @@ def test_each_identity_may_do_exactly_its_part(router):
         # queries: who may ask what (a refused query ends at once, without a reply)
         allowed = {"viewer": {keys.map_key(P), keys.status_key(P),
                               keys.description_key(P, "robot1"), keys.any_robot(P, "description")},
-                   "robot1": {keys.spawn_key(P), keys.delete_key(P)}}
+                   "robot1": {keys.robot_spawn_key(P, "robot1"), keys.robot_delete_key(P, "robot1"),
+                              keys.robot_move_key(P, "robot1")}}
         asks = [*FakeServer.QUERYABLES, keys.description_key(P, "robot1"), f"{P}/**",
-                f"{P}/robots/*"]
+                f"{P}/robots/*", *[f(P, robot_id) for robot_id in ("robot1", "robot2")
+                                   for f in (keys.robot_spawn_key, keys.robot_delete_key,
+                                             keys.robot_move_key)]]
         for who, may in allowed.items():
             for key in asks:
                 expected = [b"server"] if key in may else []
@@ -355,8 +417,8 @@ def test_each_identity_may_do_exactly_its_part(router):
         # to the session that asked, so others ask; and before they do, each impostor
         # declares a subscriber that the server sees: the router handles one link in order,
         # so by then it has handled the queryable declared before it.
-        fakes = [robot2.declare_queryable(keys.spawn_key(P), lambda q: q.reply(
-                     keys.spawn_key(P), b"robot2")),
+        fakes = [robot2.declare_queryable(keys.any_robot(P, "spawn"), lambda q: q.reply(
+                     str(q.key_expr), b"robot2")),
                  robot2.declare_subscriber(keys.sonar_key(P, "robot2", "mark")),
                  viewer.declare_queryable(keys.status_key(P), lambda q: q.reply(
                      keys.status_key(P), b"viewer")),
@@ -365,7 +427,7 @@ def test_each_identity_may_do_exactly_its_part(router):
                  matching(server.declare_publisher(keys.clock_key(P)))]
         viewer2 = router.open("viewer")
         try:
-            assert replies(robot1, keys.spawn_key(P)) == [b"server"]
+            assert replies(robot1, keys.robot_spawn_key(P, "robot1")) == [b"server"]
             assert replies(viewer2, keys.status_key(P)) == [b"server"]
         finally:
             viewer2.close()

@@ -13,8 +13,10 @@ import time
 import msgspec
 import zenoh
 
-from common import keys
-from common.messages import DeleteRequest, Error, Pose, Spawned, SpawnRequest, decode, encode
+from common import keys, wire
+from common.messages import (Clock, Collision, DeleteRequest, Error, MapInfo, Odometry, Pose,
+                             Range, RobotDescription, RobotState, ServerStatus, Spawned,
+                             SpawnRequest, encode)
 from common.session import Stopped, open_session
 from viewer.scene import Scene
 
@@ -24,11 +26,30 @@ ACTION_TIMEOUT = 3.0    # s for spawn and delete on behalf of the page
 EXACT_DESCRIPTIONS = 8  # more new robots than this: one wildcard description query
 
 
-def _guard(scene: Scene, handler):
-    """A Zenoh callback: the handler, and any surprise counted as a bad payload."""
+def _within_limits(scene: Scene, kind: type, payload: zenoh.ZBytes) -> bytes | None:
+    """The payload's bytes if it is within the decoding limits for ``kind`` (common/wire.py);
+    otherwise None, counted as a bad payload. A payload too big is never copied."""
+    limits = wire.CLIENT_LIMITS[kind]
+    if len(payload) > limits.max_bytes:
+        scene._bad()
+        return None
+    data = payload.to_bytes()
+    try:
+        wire.check(data, limits)
+    except wire.PayloadRefused:
+        scene._bad()
+        return None
+    return data
+
+
+def _guard(scene: Scene, kind: type, handler):
+    """A Zenoh callback: the handler on a payload within limits, and any surprise counted
+    as a bad payload."""
     def callback(sample: zenoh.Sample) -> None:
         try:
-            handler(str(sample.key_expr), sample.payload.to_bytes())
+            data = _within_limits(scene, kind, sample.payload)
+            if data is not None:
+                handler(str(sample.key_expr), data)
         except Exception:  # never let one sample take the callback thread down
             scene._bad()
     return callback
@@ -128,14 +149,14 @@ class ZenohLink:
             scene.on_sonar(keys.robot_id_of(key, p), key.rsplit("/", 1)[-1], data)
 
         streams = [
-            (keys.any_robot(p, "odom"), robot(scene.on_odom)),
-            (keys.any_robot(p, "sonar/*"), sonar),
-            (keys.any_robot(p, "state"), robot(scene.on_state)),
-            (keys.any_robot(p, "collision"), robot(scene.on_collision)),
-            (keys.clock_key(p), lambda key, data: scene.on_clock(data)),
+            (keys.any_robot(p, "odom"), Odometry, robot(scene.on_odom)),
+            (keys.any_robot(p, "sonar/*"), Range, sonar),
+            (keys.any_robot(p, "state"), RobotState, robot(scene.on_state)),
+            (keys.any_robot(p, "collision"), Collision, robot(scene.on_collision)),
+            (keys.clock_key(p), Clock, lambda key, data: scene.on_clock(data)),
         ]
-        self._subscribers = [session.declare_subscriber(key, _guard(scene, handler))
-                             for key, handler in streams]
+        self._subscribers = [session.declare_subscriber(key, _guard(scene, kind, handler))
+                             for key, kind, handler in streams]
 
     def tick(self, session: zenoh.Session) -> None:
         """One status poll; the map and descriptions when they are wanted."""
@@ -143,12 +164,17 @@ class ZenohLink:
         sent = time.monotonic()
         for reply in session.get(keys.status_key(p), timeout=QUERY_TIMEOUT):
             if reply.ok is not None:
-                scene.apply_status(reply.ok.payload.to_bytes(), sent)
+                data = _within_limits(scene, ServerStatus, reply.ok.payload)
+                if data is not None:
+                    scene.apply_status(data, sent)
                 break
         scene.server_down_check()
         if scene.need_map or scene.map is None:
             for reply in session.get(keys.map_key(p), timeout=QUERY_TIMEOUT):
-                if reply.ok is not None and scene.set_map(reply.ok.payload.to_bytes()):
+                if reply.ok is None:
+                    continue
+                data = _within_limits(scene, MapInfo, reply.ok.payload)
+                if data is not None and scene.set_map(data):
                     break
         wanted = scene.undescribed()
         if wanted and not self.stop.is_set():
@@ -158,22 +184,29 @@ class ZenohLink:
                      [keys.any_robot(p, "description")])
             for key in asked:
                 for reply in session.get(key, timeout=QUERY_TIMEOUT):
-                    if reply.ok is not None:
+                    if reply.ok is None:
+                        continue
+                    data = _within_limits(scene, RobotDescription, reply.ok.payload)
+                    if data is not None:
                         scene.set_description(keys.robot_id_of(str(reply.ok.key_expr), p),
-                                              reply.ok.payload.to_bytes())
+                                              data)
 
     # ------------------------------------------------------------------ the page's requests
-    def _ask(self, key: str, payload: bytes) -> tuple[bool, bytes | str]:
+    def _ask(self, key: str, payload: bytes, kind: type) -> tuple[bool, bytes | str]:
         session = self.session
         if session is None:
             return False, "not connected to the simulator yet"
         try:
             for reply in session.get(key, payload=payload, timeout=ACTION_TIMEOUT):
                 if reply.ok is not None:
-                    return True, reply.ok.payload.to_bytes()
+                    data = _within_limits(self.scene, kind, reply.ok.payload)
+                    if data is None:
+                        return False, "the simulator's reply is over the decoding limits"
+                    return True, data
                 try:
-                    return False, decode(reply.err.payload.to_bytes(), Error).error
-                except msgspec.DecodeError:
+                    error = wire.client_decode(reply.err.payload.to_bytes(), Error).error
+                    return False, wire.clip(error)
+                except (wire.PayloadRefused, msgspec.DecodeError):
                     return False, "the simulator refused (its reason did not decode)"
         except zenoh.ZError as exc:
             return False, f"zenoh: {exc}"
@@ -181,12 +214,12 @@ class ZenohLink:
 
     def spawn(self, x: float, y: float, theta: float, robot_id: str | None):
         ok, answer = self._ask(keys.spawn_key(self.prefix),
-                               encode(SpawnRequest(id=robot_id, pose=Pose(x, y, theta))))
+                               encode(SpawnRequest(id=robot_id, pose=Pose(x, y, theta))), Spawned)
         if not ok:
             return False, answer
         try:
-            spawned = decode(answer, Spawned)
-        except msgspec.DecodeError:
+            spawned = wire.client_decode(answer, Spawned)
+        except (wire.PayloadRefused, msgspec.DecodeError):
             return False, "the simulator's reply did not decode"
         pose = spawned.pose
         if keys.valid_robot_id(spawned.id) and all(map(math.isfinite, (pose.x, pose.y,
@@ -197,7 +230,8 @@ class ZenohLink:
                       "pose": {"x": pose.x, "y": pose.y, "theta": pose.theta}}
 
     def delete(self, robot_id: str):
-        ok, answer = self._ask(keys.delete_key(self.prefix), encode(DeleteRequest(robot_id)))
+        ok, answer = self._ask(keys.delete_key(self.prefix), encode(DeleteRequest(robot_id)),
+                               DeleteRequest)
         if not ok:
             return False, answer
         self.scene.remove_robot(robot_id)

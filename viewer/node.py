@@ -19,8 +19,10 @@ import sys
 import threading
 import time
 
+from common import args as flags
 from common import keys
 from common.errors import WallsimError
+from common.wire import echo
 from common.session import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args, stop_on_signals
 from viewer.http import Hub, ViewerHTTPServer
 from viewer.link import ZenohLink
@@ -79,30 +81,34 @@ class FramePublisher:
 
 # ---------------------------------------------------------------------- CLI
 def add_arguments(parser) -> None:
-    parser.add_argument("--prefix", default=keys.DEFAULT_PREFIX,
+    parser.add_argument("--prefix", type=flags.prefix, default=keys.DEFAULT_PREFIX,
                         help="key prefix of the simulation (default %(default)s)")
     parser.add_argument("--http", default="127.0.0.1:8000", metavar="HOST:PORT",
                         help="where to serve the page (default %(default)s; "
                         "0.0.0.0:8000 for every interface, port 0 for any free port)")
-    parser.add_argument("--max-fps", type=float, default=30.0, metavar="N",
-                        help="most frames per second sent to the page (default %(default)s)")
-    parser.add_argument("--snapshot", default=None, metavar="OUT.png",
+    parser.add_argument("--max-fps", type=flags.number(0, 1000, lo_open=True), default=30.0,
+                        metavar="N", help="most frames per second sent to the page, in "
+                        "(0, 1000] (default %(default)s)")
+    parser.add_argument("--snapshot", type=flags.output_file, default=None, metavar="OUT.png",
                         help="no page: write one picture of the simulation as a PNG and exit")
-    parser.add_argument("--snapshot-timeout", type=float, default=5.0, metavar="S",
-                        help="seconds --snapshot waits for the simulator (default %(default)s)")
+    parser.add_argument("--snapshot-timeout", type=flags.number(0, 3600, lo_open=True,
+                                                                unit="s"),
+                        default=5.0, metavar="S", help="seconds --snapshot waits for the "
+                        "simulator, in (0, 3600] (default %(default)s)")
     add_zenoh_arguments(parser, default_mode="client", default_connect=[DEFAULT_ENDPOINT])
 
 
 def parse_http(text: str) -> tuple[str, int]:
     host, sep, port_text = text.rpartition(":")
-    if not sep or not host:
-        raise WallsimError("--http", f"expected HOST:PORT, got {text!r}")
+    if not sep or not host or len(host) > 255 or not host.isprintable() \
+            or any(c.isspace() or c in "/\\" for c in host):
+        raise WallsimError("--http", f"expected HOST:PORT, got {echo(text)}")
     if host.startswith("[") and host.endswith("]"):
         host = host[1:-1]
     try:
         port = int(port_text)
     except ValueError:
-        raise WallsimError("--http", f"expected a port number, got {port_text!r}") from None
+        raise WallsimError("--http", f"expected a port number, got {echo(port_text)}") from None
     if not 0 <= port <= 65535:
         raise WallsimError("--http", f"port out of range: {port}")
     return host, port

@@ -157,7 +157,8 @@ policy() {  # policy SUBJECT RULE...
 # The server: the only one that declares the queryables (and answers them), publishes the
 # world (sonar, odom, collision, clock), hears cmd_vel and watches the robots' tokens.
 QUERYABLES=("$P/map" "$P/robots/spawn" "$P/robots/delete" "$P/robots/move"
-            "$P/server/status" "$P/server/reset" "$P/robots/*/description")
+            "$P/server/status" "$P/server/reset" "$P/robots/*/description"
+            "$P/robots/*/spawn" "$P/robots/*/delete" "$P/robots/*/move")
 rule server-declares-queryables ingress declare_queryable "${QUERYABLES[@]}"
 rule server-gets-queries egress query "${QUERYABLES[@]}"
 rule server-replies ingress reply "${QUERYABLES[@]}"
@@ -186,16 +187,20 @@ policy viewer viewer-subscribes viewer-gets-samples viewer-asks viewer-gets-repl
     viewer-watches-tokens viewer-gets-tokens
 
 # Each robot: publishes its own cmd_vel and state, hears its own sonars, declares its own
-# token, asks for spawn and delete.
-rule robot-asks ingress query "$P/robots/spawn" "$P/robots/delete"
-rule robot-gets-replies egress reply "$P/robots/spawn" "$P/robots/delete"
+# token, and spawns, deletes and moves its own body only, on its own request keys
+# (P/robots/<id>/spawn|delete|move: the server refuses a payload naming another id). The
+# shared P/robots/spawn, delete and move carry the id in the payload, which an access
+# control cannot read: they are denied to robots.
 rule robot-sees-subscribers egress declare_subscriber "$P/**"
 for id in "${ROBOTS[@]}"; do
+    OWN=("$P/robots/$id/spawn" "$P/robots/$id/delete" "$P/robots/$id/move")
+    rule "$id-asks" ingress query "${OWN[@]}"
+    rule "$id-gets-replies" egress reply "${OWN[@]}"
     rule "$id-publishes" ingress put "$P/robots/$id/cmd_vel" "$P/robots/$id/state"
     rule "$id-subscribes-sonars" ingress declare_subscriber "$P/robots/$id/sonar/*"
     rule "$id-gets-sonars" egress put "$P/robots/$id/sonar/*"
     rule "$id-token" ingress liveliness_token "$P/alive/robots/$id"
-    policy "$id" robot-asks robot-gets-replies robot-sees-subscribers "$id-publishes" \
+    policy "$id" "$id-asks" "$id-gets-replies" robot-sees-subscribers "$id-publishes" \
         "$id-subscribes-sonars" "$id-gets-sonars" "$id-token"
 done
 
