@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from pathlib import Path
 
 from common import keys
@@ -23,23 +24,28 @@ from common.wire import echo
 SEED_MAX = 2**63 - 1          # seeds are in [0, 2^63)
 MAX_COORDINATE = 1e6          # m: a start region's limits on the command line
 MAX_ENDPOINT = 1024           # characters in a Zenoh endpoint
+PATH_MAX, NAME_MAX = 4096, 255  # bytes in a path, and in each of its names (Linux)
 
 
 def _show(value: str) -> str:
     return echo(value, 40)
 
 
-def number(lo: float, hi: float, *, lo_open: bool = False, unit: str = ""):
-    """An argparse type: a finite float in [lo, hi] (or (lo, hi] with ``lo_open``)."""
+def number(lo: float, hi: float, *, lo_open: bool = False, zero: bool = False,
+           unit: str = ""):
+    """An argparse type: a finite float in [lo, hi] (or (lo, hi] with ``lo_open``), or 0
+    with ``zero`` (a switch-off value below a meaningful least one)."""
     span = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]{' ' + unit if unit else ''}"
+    if zero:
+        span = f"0 or {span}"
 
     def parse(text: str) -> float:
         try:
             value = float(text)
         except ValueError:
             value = math.nan
-        if not (math.isfinite(value) and (value > lo if lo_open else value >= lo)
-                and value <= hi):
+        if not (math.isfinite(value) and ((value > lo if lo_open else value >= lo)
+                                          or (zero and value == 0)) and value <= hi):
             raise argparse.ArgumentTypeError(f"expected a number in {span}, got {_show(text)}")
         return value
 
@@ -97,11 +103,28 @@ def endpoint(text: str) -> str:
     return text
 
 
+def _path_fits(text: str) -> bool:
+    """Non-empty, no NUL, and within the system's limits on a path and on each name."""
+    try:
+        encoded = os.fsencode(text)
+    except UnicodeError:
+        return False
+    return (0 < len(encoded) <= PATH_MAX and b"\0" not in encoded
+            and all(len(part) <= NAME_MAX for part in encoded.split(b"/")))
+
+
+def input_file(text: str) -> str:
+    """An argparse type: a path to read (its contents are checked by whoever reads it)."""
+    if not _path_fits(text):
+        raise argparse.ArgumentTypeError(f"expected a file name, got {_show(text)}")
+    return text
+
+
 def output_file(text: str) -> str:
     """An argparse type: a file to write, whose folder exists (checked before the run, not
     after it)."""
     path = Path(text)
-    if not text or "\0" in text or text.endswith("/") or path.is_dir():
+    if not _path_fits(text) or text.endswith("/") or path.is_dir():
         raise argparse.ArgumentTypeError(f"expected a file name to write, got {_show(text)}")
     if not path.resolve().parent.is_dir():
         raise argparse.ArgumentTypeError(f"no folder {_show(str(path.parent))} to write "

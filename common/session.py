@@ -20,7 +20,7 @@ import msgspec
 import zenoh
 
 from common import keys
-from common.args import endpoint
+from common.args import endpoint, input_file
 from common.errors import WallsimError
 from common.messages import ServerStatus, decode
 
@@ -78,7 +78,8 @@ def add_zenoh_arguments(parser, default_mode: str, default_listen=(), default_co
                        metavar="EP",
                        help="endpoint to connect to, repeatable"
                        + (f" (default {', '.join(default_connect)})" if default_connect else ""))
-    group.add_argument("-c", "--config", default=None, metavar="FILE.json5",
+    group.add_argument("-c", "--config", type=input_file, default=None,
+                       metavar="FILE.json5",
                        help="Zenoh configuration file; explicit flags override it")
     scouting = group.add_mutually_exclusive_group()
     scouting.add_argument("--multicast-scouting", dest="multicast_scouting", action="store_true",

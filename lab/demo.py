@@ -200,16 +200,17 @@ class Processes:
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--map", default=DEFAULT_MAP, help="map file (default %(default)s)")
+    parser.add_argument("--map", type=flags.input_file, default=DEFAULT_MAP,
+                        help="map file (default %(default)s)")
     parser.add_argument("--robots", type=flags.integer(1, MAX_ROBOTS), default=2,
                         help=f"robot count, in [1, {MAX_ROBOTS}] (default 2)")
-    parser.add_argument("--duration", type=flags.number(0, 1e6, lo_open=True, unit="s"),
-                        default=None, metavar="S",
-                        help="simulated seconds to run, in (0, 1e6] (default: until Ctrl-C)")
+    parser.add_argument("--duration", type=flags.number(0.001, 1e6, unit="s"),
+                        default=None, metavar="S", help="simulated seconds to run, in "
+                        "[0.001, 1e6] (default: until Ctrl-C)")
     parser.add_argument("--seed", type=flags.integer(0, MAX_SEED), default=0,
                         help=f"world seed, in [0, {MAX_SEED}] (robot i gets seed*1000 + i)")
-    parser.add_argument("--realtime-factor", type=flags.number(0, 1000, lo_open=True),
-                        default=1.0, metavar="F", help="in (0, 1000] (default %(default)s)")
+    parser.add_argument("--realtime-factor", type=flags.number(0.001, 1000),
+                        default=1.0, metavar="F", help="in [0.001, 1000] (default %(default)s)")
     parser.add_argument("--json", type=flags.output_file, default=None, metavar="OUT",
                         help="write the summary as JSON")
     parser.add_argument("--headless", action="store_true", help="no viewer")
@@ -229,6 +230,8 @@ def _validate(args) -> tuple[Path, WorldMap]:
         raise WallsimError("--duration", f"expected a positive number, got {args.duration}")
     if not (math.isfinite(args.realtime_factor) and args.realtime_factor > 0):
         raise WallsimError("--realtime-factor", "expected a positive number")
+    if args.config:
+        make_config(config_file=args.config)  # the server would refuse it: say so now
     if not args.headless:
         from viewer.node import parse_http
         parse_http(args.http)  # the viewer would refuse it: say so before anything starts

@@ -47,16 +47,16 @@ EPISODE_KEYS = ("seed", "start", "success", "collisions", "found_wall_at", "wall
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--map", required=True, metavar="PATH")
-    parser.add_argument("--description", default=None, metavar="FILE",
+    parser.add_argument("--map", required=True, type=flags.input_file, metavar="PATH")
+    parser.add_argument("--description", type=flags.input_file, default=None, metavar="FILE",
                         help="robot description (default: the shipped robot)")
-    parser.add_argument("--params", default=None, metavar="FILE",
+    parser.add_argument("--params", type=flags.input_file, default=None, metavar="FILE",
                         help="wall follower parameters (default: the shipped ones)")
     parser.add_argument("--episodes", type=flags.integer(1, MAX_EPISODES), default=20,
                         help=f"in [1, {MAX_EPISODES}] (default %(default)s)")
-    parser.add_argument("--duration", type=flags.number(0, 1e6, lo_open=True, unit="s"),
+    parser.add_argument("--duration", type=flags.number(0.1, 1e6, unit="s"),
                         default=300.0, metavar="SIM_S", help="simulated seconds per episode, "
-                        "in (0, 1e6] (default %(default)s)")
+                        "in [0.1, 1e6] (default %(default)s)")
     parser.add_argument("--seed", type=flags.seed, default=0, metavar="K",
                         help="the first episode's seed, in [0, 2^63) (episodes K, K+1, ...)")
     add_region_arguments(parser)

@@ -24,14 +24,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="map_command", required=True, metavar="{check,render}")
 
     check = sub.add_parser("check", help="load a map of either kind and summarise it")
-    check.add_argument("path", help="a vector map or a map_server YAML")
+    check.add_argument("path", type=flags.input_file, help="a vector map or a map_server YAML")
     check.add_argument(
         "--json", action="store_true", help="print one JSON object: name, bounds, segments"
     )
     check.set_defaults(_map_run=run_check)
 
     render = sub.add_parser("render", help="draw a map's walls into a map_server YAML + PGM")
-    render.add_argument("source", help="the map to draw (usually a vector map)")
+    render.add_argument("source", type=flags.input_file,
+                        help="the map to draw (usually a vector map)")
     render.add_argument("out", type=flags.output_file, help="the map_server YAML to write")
     render.add_argument(
         "--resolution", type=float, default=0.05, help="metres per pixel (default 0.05)"

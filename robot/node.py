@@ -308,9 +308,9 @@ def _error_text(payload: bytes) -> str:
 def add_arguments(parser) -> None:
     parser.add_argument("--id", type=flags.robot_id, default=None,
                         help="robot id (default: the server names it)")
-    parser.add_argument("--description", default=None, metavar="FILE",
+    parser.add_argument("--description", type=flags.input_file, default=None, metavar="FILE",
                         help="robot description YAML (default: the shipped default robot)")
-    parser.add_argument("--params", default=None, metavar="FILE",
+    parser.add_argument("--params", type=flags.input_file, default=None, metavar="FILE",
                         help="wall follower parameters YAML (default: the shipped defaults)")
     add_region_arguments(parser)
     parser.add_argument("--seed", type=flags.seed, default=None,

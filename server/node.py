@@ -424,17 +424,19 @@ def limits_from_args(given: list[tuple[str | None, int]]) -> dict[str, wire.Limi
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--map", required=True, metavar="PATH", help="vector or map_server map")
+    parser.add_argument("--map", required=True, type=flags.input_file, metavar="PATH",
+                        help="vector or map_server map")
     parser.add_argument("--prefix", type=flags.prefix, default=keys.DEFAULT_PREFIX,
                         help="key prefix (default %(default)s)")
     parser.add_argument("--seed", type=flags.seed, default=0,
                         help="world seed, in [0, 2^63) (default %(default)s)")
-    parser.add_argument("--realtime-factor", type=flags.number(0, 1000), default=1.0,
-                        metavar="F", help="simulated seconds per wall second, in [0, 1000]; "
-                        "0 = as fast as possible")
-    parser.add_argument("--cmd-timeout", type=flags.number(0, 86400, unit="s"), default=0.5,
-                        metavar="S", help="simulated seconds without a command before a robot "
-                        "stops, in [0, 86400]; 0 = never (default %(default)s)")
+    parser.add_argument("--realtime-factor", type=flags.number(0.001, 1000, zero=True),
+                        default=1.0, metavar="F", help="simulated seconds per wall second, 0 "
+                        "or in [0.001, 1000]; 0 = as fast as possible")
+    parser.add_argument("--cmd-timeout", type=flags.number(0.001, 86400, zero=True, unit="s"),
+                        default=0.5, metavar="S", help="simulated seconds without a command "
+                        "before a robot stops, 0 or in [0.001, 86400]; 0 = never (default "
+                        "%(default)s)")
     parser.add_argument("--physics-rate", type=flags.number(1, MAX_RATE, unit="Hz"),
                         default=50.0, metavar="HZ",
                         help=f"physics ticks per simulated second, in [1, {MAX_RATE:g}] "
@@ -442,21 +444,20 @@ def add_arguments(parser) -> None:
     parser.add_argument("--odom-rate", type=flags.number(0.1, MAX_RATE, unit="Hz"),
                         default=10.0, metavar="HZ", help="odometry per simulated second, "
                         f"in [0.1, {MAX_RATE:g}] (default %(default)s)")
-    parser.add_argument("--description", default=None, metavar="FILE",
+    parser.add_argument("--description", type=flags.input_file, default=None, metavar="FILE",
                         help="the robot spawned when a request names none")
     parser.add_argument("--lockstep", action="store_true",
                         help="each sensor tick waits for every live robot's answer")
-    parser.add_argument("--lockstep-timeout", type=flags.number(0, 3600, lo_open=True,
-                                                                unit="s"),
+    parser.add_argument("--lockstep-timeout", type=flags.number(0.001, 3600, unit="s"),
                         default=1.0, metavar="S", help="wall seconds a robot may take to "
-                        "answer, in (0, 3600] (default %(default)s)")
+                        "answer, in [0.001, 3600] (default %(default)s)")
     parser.add_argument("--fault", action="append", default=[], metavar="ROBOT:SENSOR:silent@T",
                         help="the sensor stops answering T simulated seconds after the "
                         "robot's spawn (ROBOT may be '*'); repeatable")
-    parser.add_argument("--orphan-grace", type=flags.number(0, 86400, unit="s"), default=5.0,
-                        metavar="S", help="wall seconds a body may go without its client's "
-                        "liveliness token before it is deleted, in [0, 86400]; 0 = never "
-                        "(default %(default)s)")
+    parser.add_argument("--orphan-grace", type=flags.number(0.1, 86400, zero=True, unit="s"),
+                        default=5.0, metavar="S", help="wall seconds a body may go without its "
+                        "client's liveliness token before it is deleted, 0 or in [0.1, 86400]; "
+                        "0 = never (default %(default)s)")
     parser.add_argument("--max-payload", type=payload_limit, action="append", default=[],
                         metavar="[KEY=]BYTES", help="the largest payload accepted on every "
                         f"key, or on one ({', '.join(wire.SERVER_LIMITS)}), in [64, "

@@ -86,15 +86,14 @@ def add_arguments(parser) -> None:
     parser.add_argument("--http", default="127.0.0.1:8000", metavar="HOST:PORT",
                         help="where to serve the page (default %(default)s; "
                         "0.0.0.0:8000 for every interface, port 0 for any free port)")
-    parser.add_argument("--max-fps", type=flags.number(0, 1000, lo_open=True), default=30.0,
+    parser.add_argument("--max-fps", type=flags.number(0.01, 1000), default=30.0,
                         metavar="N", help="most frames per second sent to the page, in "
-                        "(0, 1000] (default %(default)s)")
+                        "[0.01, 1000] (default %(default)s)")
     parser.add_argument("--snapshot", type=flags.output_file, default=None, metavar="OUT.png",
                         help="no page: write one picture of the simulation as a PNG and exit")
-    parser.add_argument("--snapshot-timeout", type=flags.number(0, 3600, lo_open=True,
-                                                                unit="s"),
+    parser.add_argument("--snapshot-timeout", type=flags.number(0.01, 3600, unit="s"),
                         default=5.0, metavar="S", help="seconds --snapshot waits for the "
-                        "simulator, in (0, 3600] (default %(default)s)")
+                        "simulator, in [0.01, 3600] (default %(default)s)")
     add_zenoh_arguments(parser, default_mode="client", default_connect=[DEFAULT_ENDPOINT])
 
 
