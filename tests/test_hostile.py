@@ -9,6 +9,7 @@ tested here too, without Zenoh.
 from __future__ import annotations
 
 import math
+import time
 
 import msgpack
 import pytest
@@ -297,3 +298,77 @@ def test_no_wire_reason_goes_undocumented():
     for reason in ("too_large", "too_deep", "too_long", "internal_error", "busy"):
         assert f"| `{reason}` |" in text, reason
     assert set(wire.SERVER_LIMITS) == {"cmd_vel", *CHANGES, "map", "status", "description"}
+
+
+# ---------------------------------------------------------------------- per-robot keys
+@pytest.mark.system
+def test_per_robot_keys_name_their_robot(server, witness):
+    child, session, _ = server
+    kind, data = query(session, keys.robot_spawn_key(P, "own"), b"")  # empty: the key's id
+    assert kind == "ok" and decode(data, Spawned).id == "own"
+    assert "differ" in refusal(query(session, keys.robot_spawn_key(P, "own2"),
+                                     SpawnRequest(id="other")))
+    assert "differ" in refusal(query(session, keys.robot_delete_key(P, "own"),
+                                     DeleteRequest(witness)))
+    assert "differ" in refusal(query(session, keys.robot_move_key(P, "own"),
+                                     MoveRequest(witness, Pose(2.0, 2.0, 0.0))))
+    kind, data = query(session, keys.robot_move_key(P, "own"),
+                       msgpack.packb({"pose": {"x": 2.5, "y": 2.5}}))  # no id: the key's
+    assert kind == "ok" and decode(data, Spawned).pose.x == pytest.approx(2.5)
+    for bad in (f"{P}/robots/*/spawn", f"{P}/robots/{'x' * 65}/delete"):
+        assert "exactly" in refusal(query(session, bad, b""))
+    assert witness in status(session).robots and "other" not in status(session).robots
+    kind, data = query(session, keys.robot_delete_key(P, "own"), b"")
+    assert kind == "ok" and decode(data, DeleteRequest).id == "own"
+    assert "unknown robot id" in refusal(query(session, keys.robot_delete_key(P, "own"), b""))
+
+
+# ---------------------------------------------------------------------- orphans
+@pytest.mark.system
+def test_a_body_whose_token_never_comes_is_deleted_after_the_grace(tmp_path):
+    """The liveliness race: a client killed between its spawn reply and its token left a
+    body for ever. Now it goes after --orphan-grace; a body with a token stays."""
+    with running_server(tmp_path, "d.yaml", "--orphan-grace", "1") as (_, child, session):
+        token = session.liveliness().declare_token(keys.alive_key(P, "owned"))
+        spawned(session, id="owned", pose=Pose(2.0, 3.0, 0.0))
+        spawned(session, id="orphan", pose=Pose(2.0, 4.0, 0.0))  # no token, ever
+        deadline = time.monotonic() + 20
+        while "orphan" in status(session).robots:  # a status has no stream: ask again
+            assert time.monotonic() < deadline, "the orphan body was never deleted"
+        assert status(session).robots == ["owned"]  # its grace has passed too: it stays
+        log = (tmp_path / "server.log").read_text()
+        assert "deleted orphan (no liveliness token within 1 s of its spawn)" in log
+        del token
+
+
+def test_static_and_tokened_bodies_are_never_orphans(monkeypatch):
+    """The orphan rule, without Zenoh: a static body (made by the server itself) and one
+    whose token came are skipped; one respawned since it was queued is left alone."""
+    from collections import deque
+
+    import server.node as server_node
+    from server.node import ServerNode, ServerOptions
+
+    node = object.__new__(ServerNode)
+    node.options = ServerOptions(orphan_grace=5.0)
+    node.world = {"static", "tokened", "orphan", "respawned"}
+    node._tokens = {"tokened"}
+    node.static = {"static"}
+    node._spawned_at = {"static": 0.0, "tokened": 0.0, "orphan": 0.0, "respawned": 7.0}
+    node._untokened = {"orphan": 0.0, "respawned": 0.0, "late": 9.0}
+    node.changes = deque()
+    removed = []
+    monkeypatch.setattr(node, "remove_robot", lambda rid, why: removed.append(rid),
+                        raising=False)
+    node._find_orphans(now=10.0)
+    assert node._untokened == {"late": 9.0}  # not past its grace yet
+    for function, arguments in node.changes:
+        function(*arguments)
+    node._orphan_gone("static", 0.0)
+    node._orphan_gone("tokened", 0.0)
+    assert removed == ["orphan"]
+    node.options = ServerOptions(orphan_grace=0.0)  # 0: the rule is off
+    node._untokened = {"old": -100.0}
+    node._find_orphans(now=10.0)
+    assert node._untokened == {"old": -100.0}
+    assert server_node.ORPHAN_CHECK > 0
