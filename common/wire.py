@@ -123,16 +123,17 @@ def _scan(data: bytes, max_depth: int, max_length: int) -> None:
     stack: list[int] = []  # items left in each enclosing container
     left = 1               # items left at the current level (the top: one object)
     i = 0
+    container = False
     while i < end:
         b = data[i]
         i += 1
         skip = fixed[b]
         if skip is not None:
             i += skip
-            count = 0
         elif 0x80 <= b <= 0x9F:                       # fixmap, fixarray
-            count = (b & 0x0F) * (2 if b < 0x90 else 1)
             length = b & 0x0F
+            count = length * (2 if b < 0x90 else 1)
+            container = True
         elif b in containers:
             width, per = containers[b]
             if i + width > end:
@@ -140,23 +141,26 @@ def _scan(data: bytes, max_depth: int, max_length: int) -> None:
             length = from_bytes(data[i:i + width], "big")
             count = length * per
             i += width
+            container = True
         elif b in sized:
             width, extra = sized[b]
             if i + width > end:
                 return
             i += width + extra + from_bytes(data[i:i + width], "big")
-            count = 0
         else:                                         # 0xc1: never used; msgspec refuses it
             return
         left -= 1
-        if count:
+        if container:  # an array or map (even an empty one) one level below this one
+            container = False
+            if len(stack) >= max_depth:
+                raise PayloadRefused("too_deep", f"nested more than {max_depth} deep")
             if length > max_length:
                 raise PayloadRefused("too_long", f"an array or map of {length} items, more "
                                      f"than {max_length}")
-            if len(stack) >= max_depth:
-                raise PayloadRefused("too_deep", f"nested more than {max_depth} deep")
-            stack.append(left)
-            left = count
+            if count:
+                stack.append(left)
+                left = count
+                continue
         while left == 0:
             if not stack:
                 return

@@ -7,8 +7,10 @@ lock is needed and a slow client can never stall the simulation. The queryables'
 are in server/requests.py, the publishers in server/outputs.py.
 
 World changes (spawn, delete, move, reset, a robot's token gone, an orphan body) wait in one
-queue, in arrival order, and each loop turn applies them for at most ``CHANGE_BUDGET`` of
-wall time (at least one), so a storm of requests delays its own replies, never the clock.
+queue, in arrival order. The clocked loop applies them only in the slack before the next
+tick is due, ``CHANGE_BUDGET`` of wall time at a go (at least one change), and while the
+clock is behind only one every ``CHANGE_STARVATION``: a storm of requests delays its own
+replies, not the clock. Flat out and in lockstep, each loop turn has the same budget.
 Every input is decoded within the limits of common/wire.py; anything a handler raises is
 counted (``internal_error``), logged once in a while, and the loop goes on.
 """
@@ -37,7 +39,6 @@ from common.messages import (
     ServerStatus,
     SpawnRequest,
     Twist,
-    decode,
     is_finite,
 )
 from common.wire import echo
@@ -57,7 +58,8 @@ log = logging.getLogger("wallsim.server")
 
 MAX_CATCH_UP = 0.25  # s of simulated time: further behind than this, the clock re-anchors
 LATE_COMMANDS = 2.0  # wall s after a delete during which its robot's commands are dropped quietly
-CHANGE_BUDGET = 0.004  # wall s of world changes per loop turn (at least one change a turn)
+CHANGE_BUDGET = 0.004  # wall s of world changes per go (at least one change a go)
+CHANGE_STARVATION = 0.1  # wall s: a clock that is behind still makes one change this often
 ORPHAN_CHECK = 0.25    # wall s between looks for bodies without a token
 
 
@@ -84,6 +86,7 @@ class ServerNode:
         self.rejected = Rejections(log)
         self._errors = RateLimitedLog(log)  # internal errors: with their traceback
         self.changes: deque = deque()  # (function, args): world changes waiting their turn
+        self._last_change = 0.0
         # lockstep must lose nothing (a lost reading stalls a tick); otherwise, the newest wins
         congestion = (zenoh.CongestionControl.BLOCK if options.lockstep
                       else zenoh.CongestionControl.DROP)
@@ -129,14 +132,22 @@ class ServerNode:
                 next_odom = next_clock = world.sim_time
                 anchor_wall, anchor_sim = time.monotonic(), world.sim_time
             if rtf > 0:
-                target = anchor_sim + (time.monotonic() - anchor_wall) * rtf
+                now = time.monotonic()
+                target = anchor_sim + (now - anchor_wall) * rtf
                 if target - world.sim_time > MAX_CATCH_UP:  # too slow: drop time, not ticks
-                    anchor_wall, anchor_sim = time.monotonic(), world.sim_time
+                    anchor_wall, anchor_sim = now, world.sim_time
                     target = world.sim_time + tick
-                if target < world.sim_time + tick:
+                if target < world.sim_time + tick:  # ahead: world changes use the slack
                     wait = (world.sim_time + tick - target) / rtf
-                    stop.wait(min(wait, 0.005))
+                    if self.changes:
+                        self.apply_changes(now + min(wait, CHANGE_BUDGET))
+                    else:
+                        stop.wait(min(wait, 0.005))
                     continue
+                if self.changes and now - self._last_change > CHANGE_STARVATION:
+                    self.apply_changes(now)  # behind for long: one change, then the tick
+            elif self.changes:  # flat out: a budget per tick
+                self.apply_changes(time.monotonic() + CHANGE_BUDGET)
             self.outputs.publish(world.step(tick))
             if world.sim_time >= next_odom - 1e-9:
                 next_odom = world.sim_time + odom_period
@@ -157,6 +168,7 @@ class ServerNode:
         timeout = self.options.lockstep_timeout
         while not stop.is_set():
             self.poll()
+            self.apply_changes(time.monotonic() + CHANGE_BUDGET)
             if not self._ready_for_tick():
                 self._wait_for_input(0.005)
                 self._reset_clock = True  # the clock held: pace from when it moves again
@@ -190,6 +202,7 @@ class ServerNode:
                     break
                 self._wait_for_input(min(left, 0.05))
                 self.poll()
+                self.apply_changes(time.monotonic() + CHANGE_BUDGET)
 
     def _ready_for_tick(self) -> bool:
         """False while there is no robot, or a new robot's token has not arrived yet."""
@@ -208,8 +221,8 @@ class ServerNode:
         self._on_command(key, data)
 
     def poll(self) -> None:
-        """Handle everything that arrived since the last tick; apply queued world changes
-        for at most ``CHANGE_BUDGET``."""
+        """Handle everything that arrived since the last tick. World changes are queued
+        (``changes``): the loops apply them with ``apply_changes`` when the clock allows."""
         while (sample := self._alive.try_recv()) is not None:
             self._guarded("liveliness", self._on_liveliness, sample)
         while True:
@@ -223,7 +236,6 @@ class ServerNode:
         if now >= self._next_orphan_check:
             self._next_orphan_check = now + ORPHAN_CHECK
             self._find_orphans(now)
-        self.apply_changes(now + CHANGE_BUDGET)
 
     def apply_changes(self, deadline: float) -> int:
         """Apply queued world changes, oldest first, until ``deadline`` (at least one)."""
@@ -235,6 +247,7 @@ class ServerNode:
             done += 1
             if time.monotonic() >= deadline:
                 break
+        self._last_change = time.monotonic()
         return done
 
     def _guarded(self, where: str, function, *arguments) -> None:

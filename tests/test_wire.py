@@ -261,3 +261,11 @@ def test_request_keys_carry_a_valid_id_only():
 
 def test_the_test_interpreter_has_a_default_recursion_limit():
     assert sys.getrecursionlimit() <= 10_000  # else the depth-bomb test proves little
+
+
+def test_an_empty_container_counts_as_a_level_too():
+    limit = wire.Limits(10**6, max_depth=3)
+    assert refused(msgpack.packb([[[]]]), limit) is None
+    assert refused(msgpack.packb([[[[]]]]), limit) == "too_deep"
+    assert refused(msgpack.packb([[{}]]), limit) is None
+    assert refused(msgpack.packb([[[{}]]]), limit) == "too_deep"

@@ -1,0 +1,66 @@
+"""A storm of world changes against a real server: COUNT spawn queries fired at once while a
+`wallsim robot` follows the wall, then COUNT deletes. Prints, for each storm, the replies'
+latencies (p50, p99, last), the real-time factor over the storm (from P/clock), the
+follower's readings (rate and largest gap) and how long a status query sent right after the
+storm waited. The storm is tests/test_storm.py's; there only events are asserted.
+
+    .venv/bin/python benchmarks/storm.py                 # 2000 default robots
+    .venv/bin/python benchmarks/storm.py --bare          # bodies without sonars
+    .venv/bin/python benchmarks/storm.py --count 500
+
+The machine is shared and noisy: read the figures as orders of magnitude.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from common import keys  # noqa: E402
+from common.messages import RobotState  # noqa: E402
+from support import Inbox, running_server, stop_process, wallsim  # noqa: E402
+from test_storm import FOLLOWER, P, deletes, report, run_storm, spawns  # noqa: E402
+
+
+def rss_kib(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    return 0
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--count", type=int, default=2000)
+    parser.add_argument("--bare", action="store_true", help="storm bodies have no sonars")
+    parser.add_argument("--realtime-factor", type=float, default=1.0)
+    args = parser.parse_args()
+    logs = Path(tempfile.mkdtemp(prefix="wallsim-storm-"))
+    with running_server(logs, "dd.yaml", "--orphan-grace", "0",
+                        realtime_factor=args.realtime_factor) as (endpoint, server, session):
+        states = Inbox(session, keys.state_key(P, FOLLOWER), RobotState)
+        robot = wallsim("robot", "--id", FOLLOWER, "-e", endpoint, "--seed", "3",
+                        log=logs / "robot.log")
+        try:
+            states.until(lambda s: s.mode == "following", timeout=60)
+            print(f"server RSS before: {rss_kib(server.pid) / 1024:.1f} MiB")
+            for name, requests in (("spawn", spawns(args.count, args.bare)),
+                                   ("delete", deletes(args.count))):
+                storm = run_storm(session, requests, FOLLOWER, timeout=600)
+                print(f"{name} storm ({'bare' if args.bare else 'default'} robots, rtf "
+                      f"{args.realtime_factor:g}): {report(storm)}", flush=True)
+                print(f"server RSS after the {name}s: {rss_kib(server.pid) / 1024:.1f} MiB")
+        finally:
+            stop_process(robot)
+    print(f"logs in {logs}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
