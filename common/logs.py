@@ -21,6 +21,11 @@ class RateLimitedLog:
         self.period = period
         self._last: dict[str, float] = {}
 
+    def due(self, kind: str) -> bool:
+        """Whether a warning of this kind would be logged now."""
+        last = self._last.get(kind)
+        return last is None or time.monotonic() - last >= self.period
+
     def warning(self, kind: str, message: str, count: int, exc_info=None) -> None:
         now = time.monotonic()
         last = self._last.get(kind)
@@ -39,8 +44,14 @@ class Rejections:
         self.counts: Counter = Counter()
         self.log = RateLimitedLog(logger, period)
 
-    def count(self, reason: str, detail: str) -> None:
+    def count(self, reason: str, detail) -> None:
+        """Count one; ``detail`` (a str, or a function making one: a flood of rejections
+        then costs no formatting) is logged at most once per period and reason."""
         self.counts[reason] += 1
+        if not self.log.due(reason):
+            return
+        if callable(detail):
+            detail = detail()
         if len(detail) > MAX_DETAIL:  # a 10 MB input must not make a 10 MB log line
             detail = f"{detail[:MAX_DETAIL]}... ({len(detail)} chars)"
         self.log.warning(reason, f"rejected ({reason}): {detail}", self.counts[reason])

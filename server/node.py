@@ -60,6 +60,8 @@ MAX_CATCH_UP = 0.25  # s of simulated time: further behind than this, the clock 
 LATE_COMMANDS = 2.0  # wall s after a delete during which its robot's commands are dropped quietly
 CHANGE_BUDGET = 0.004  # wall s of world changes per go (at least one change a go)
 CHANGE_STARVATION = 0.1  # wall s: a clock that is behind still makes one change this often
+COMMAND_BUDGET = 0.005   # wall s of cmd_vel handling per loop turn (the rest waits its turn)
+MAX_QUEUED_COMMANDS = 65536  # cmd_vel waiting at most; more are dropped, counted (overflow)
 ORPHAN_CHECK = 0.25    # wall s between looks for bodies without a token
 
 
@@ -96,7 +98,9 @@ class ServerNode:
         self._next_robot_number = 0
         # commands land in a queue the loop can block on (lockstep waits for answers)
         self._command_queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._command_limit = options.limits["cmd_vel"].max_bytes
+        self._overflow = self._overflow_counted = 0  # commands dropped by the callback
+        self._command_limits = options.limits["cmd_vel"]
+        self._command_limit = self._command_limits.max_bytes
         self._commands = session.declare_subscriber(keys.any_robot(p, "cmd_vel"),
                                                     self._on_command_sample)
         self._tokens: set[str] = set()        # ids whose liveliness token is present
@@ -225,17 +229,31 @@ class ServerNode:
         (``changes``): the loops apply them with ``apply_changes`` when the clock allows."""
         while (sample := self._alive.try_recv()) is not None:
             self._guarded("liveliness", self._on_liveliness, sample)
+        deadline = time.monotonic() + COMMAND_BUDGET
+        commands = self._command_queue
         while True:
             try:
-                key, data = self._command_queue.get_nowait()
+                key, data = commands.get_nowait()
             except queue.Empty:
                 break
             self._guarded("cmd_vel", self._on_command, key, data)
+            if time.monotonic() >= deadline:
+                break  # a flood: the rest waits for the next turn, the tick goes first
+        self._count_overflow()
         self._guarded("queries", self.requests.poll)
         now = time.monotonic()
         if now >= self._next_orphan_check:
             self._next_orphan_check = now + ORPHAN_CHECK
             self._find_orphans(now)
+
+    def _count_overflow(self) -> None:
+        """Count the commands the callback dropped since the last look."""
+        dropped = self._overflow - self._overflow_counted
+        if dropped:
+            self._overflow_counted += dropped
+            self.rejected.counts["overflow"] += dropped - 1
+            self.rejected.count("overflow", f"{dropped} cmd_vel dropped: "
+                                f"{MAX_QUEUED_COMMANDS} were waiting already")
 
     def apply_changes(self, deadline: float) -> int:
         """Apply queued world changes, oldest first, until ``deadline`` (at least one)."""
@@ -267,33 +285,38 @@ class ServerNode:
     # ------------------------------------------------------------------ inputs
     def _on_command_sample(self, sample: zenoh.Sample) -> None:
         """Zenoh's callback: queue the command for the loop (an oversized one by its size
-        only: it is never copied)."""
+        only: it is never copied). Past MAX_QUEUED_COMMANDS, drop it and count it (this
+        thread is the counter's only writer; the loop reads it)."""
+        if self._command_queue.qsize() >= MAX_QUEUED_COMMANDS:
+            self._overflow += 1
+            return
         payload = sample.payload
         size = len(payload)
         self._command_queue.put((str(sample.key_expr), payload.to_bytes()
                                  if size <= self._command_limit else size))
 
     def _on_command(self, key: str, data: bytes | int) -> None:
-        robot_id = keys.robot_id_of(key, self.prefix)
-        where = echo(key)
+        # refusals pass their detail as a function: a flood of them formats nothing
         if isinstance(data, int):
-            self.rejected.count("too_large", f"{where}: payload of {data} bytes, more than "
-                                f"{self._command_limit}")
+            self.rejected.count("too_large", lambda: f"{echo(key)}: payload of {data} bytes, "
+                                f"more than {self._command_limit}")
             return
         try:
-            twist = wire.decode(data, Twist, self.options.limits["cmd_vel"])
+            twist = wire.decode(data, Twist, self._command_limits)
         except wire.PayloadRefused as exc:
-            self.rejected.count(exc.reason, f"{where}: {exc}")
+            self.rejected.count(exc.reason, lambda: f"{echo(key)}: {exc}")
             return
         except msgspec.DecodeError as exc:
-            self.rejected.count("malformed", wire.clip(f"{where}: {exc}"))
+            self.rejected.count("malformed", lambda: f"{echo(key)}: {exc}")
             return
         if not is_finite(twist.linear, twist.angular):
-            self.rejected.count("non_finite", f"{where}: {twist.linear}, {twist.angular}")
+            self.rejected.count("non_finite", lambda: f"{echo(key)}: {twist.linear}, "
+                                f"{twist.angular}")
             return
+        robot_id = keys.robot_id_of(key, self.prefix)
         if robot_id not in self.world:
             if time.monotonic() - self._deleted_at.get(robot_id, -math.inf) > LATE_COMMANDS:
-                self.rejected.count("unknown_robot", where)
+                self.rejected.count("unknown_robot", lambda: echo(key))
             return  # a last stop command that the delete overtook is not an error (uncounted)
         if self.options.lockstep and robot_id in self._answers:
             if twist.seq != self._answers[robot_id]:

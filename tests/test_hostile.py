@@ -372,3 +372,28 @@ def test_static_and_tokened_bodies_are_never_orphans(monkeypatch):
     node._find_orphans(now=10.0)
     assert node._untokened == {"old": -100.0}
     assert server_node.ORPHAN_CHECK > 0
+
+
+def test_a_cmd_vel_flood_past_the_queue_is_dropped_and_counted(monkeypatch):
+    """The callback never lets the command queue grow past MAX_QUEUED_COMMANDS: the rest is
+    dropped and counted as overflow; an oversized payload is queued by its size only."""
+    import logging
+    import queue
+
+    import server.node as server_node
+    from common.logs import Rejections
+
+    monkeypatch.setattr(server_node, "MAX_QUEUED_COMMANDS", 3)
+    node = object.__new__(server_node.ServerNode)
+    node.rejected = Rejections(logging.getLogger("test"))
+    node._command_queue = queue.SimpleQueue()
+    node._command_limit = 4096
+    node._overflow = node._overflow_counted = 0
+    key = keys.cmd_vel_key(P, "r")
+    node._on_command_sample(FakeSample(key, b"x" * 10_000))
+    for _ in range(9):
+        node._on_command_sample(FakeSample(key, encode(Twist(0.1, 0.0))))
+    assert node._command_queue.qsize() == 3 and node._command_queue.get() == (key, 10_000)
+    node._count_overflow()
+    node._count_overflow()  # nothing new: nothing more
+    assert node.rejected.counts["overflow"] == 7
