@@ -87,6 +87,9 @@ class SpawnRequest(Struct):
     region: Region | None = None
     pose: Pose | None = None
     seed: int | None = None
+    # A body no client owns (the viewer's, or one a ROS node drives): it is kept without a
+    # liveliness token and goes only when deleted. False: the spawner declares the token.
+    static: bool = False
 
 
 class Spawned(Struct):

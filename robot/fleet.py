@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import msgspec
 import zenoh
 
-from common import keys
+from common import keys, wire
 from common.errors import WallsimError
 from common.logs import Rejections
 from common.messages import (
@@ -114,6 +114,7 @@ class Fleet:
         self._timers: list[tuple[float, int, int]] = []  # (when, seq, member) sibling graces
         self._timer_seq = 0
         self.quiet = len(self.members) > 1  # a fleet logs each member's changes at DEBUG
+        self.sonars = frozenset(self.periods)  # only these readings are kept
 
     @property
     def robot_ids(self) -> list[str]:
@@ -139,8 +140,11 @@ class Fleet:
                 self._post("unanswered", member, b"")
 
         member.asking = True
-        self.session.get(keys.spawn_key(self.prefix), zenoh.handlers.Callback(
-            on_reply, on_done, indirect=False), payload=encode(request), timeout=timeout)
+        # a robot with an id asks on its own key (which an ACL can allow it alone)
+        key = (keys.robot_spawn_key(self.prefix, robot_id) if robot_id is not None
+               else keys.spawn_key(self.prefix))
+        self.session.get(key, zenoh.handlers.Callback(on_reply, on_done, indirect=False),
+                         payload=encode(request), timeout=timeout)
 
     def _probe(self, member: Member) -> None:
         """Is the body still there? A read-only question (its description) first, so that
@@ -165,9 +169,13 @@ class Fleet:
         self._wake.set()
 
     def _on_sonar(self, member: Member):
+        limit = wire.CLIENT_LIMITS[Range].max_bytes
+
         def callback(sample: zenoh.Sample) -> None:
-            self._inbox.append(("sonar", member, (str(sample.key_expr),
-                                                  sample.payload.to_bytes())))
+            payload = sample.payload  # an oversized one is passed on by its size only
+            size = len(payload)
+            self._inbox.append(("sonar", member, (str(sample.key_expr), payload.to_bytes()
+                                                  if size <= limit else size)))
             self._wake.set()
         return zenoh.handlers.Callback(callback, indirect=False)
 
@@ -272,10 +280,8 @@ class Fleet:
         """One arrival for an attached member: a reading, or a re-spawn query's outcome."""
         if kind == "sonar":
             key, payload = data
-            try:
-                reading = decode(payload, Range)
-            except msgspec.DecodeError as exc:
-                self.rejected.count("bad_range", f"{key}: {str(exc)[:100]}")
+            reading = self._reading(key, payload)
+            if reading is None:
                 return
             member.latest[key.rsplit("/", 1)[-1]] = reading
             member.heard = time.monotonic()
@@ -302,6 +308,29 @@ class Fleet:
         else:  # refused (e.g. a duplicate: the server still has the body) or unanswered
             member.asking = False
             member.unanswered = kind == "unanswered"
+
+    def _reading(self, key: str, payload: bytes | int) -> Range | None:
+        """A Range the controller may use: one of this robot's sonars, within the decoding
+        limits (common/wire.py), a finite stamp, seq >= 0, a range that is not NaN; anything
+        else is dropped, counted (``bad_range``) and logged once in a while."""
+        if key.rsplit("/", 1)[-1] not in self.sonars:
+            self.rejected.count("bad_range", lambda: f"{wire.echo(key)}: not one of this "
+                                "robot's sonars")
+            return None
+        if isinstance(payload, int):
+            self.rejected.count("bad_range", lambda: f"{wire.echo(key)}: payload of "
+                                f"{payload} bytes")
+            return None
+        try:
+            reading = wire.client_decode(payload, Range)
+        except (wire.PayloadRefused, msgspec.DecodeError) as exc:
+            self.rejected.count("bad_range", lambda exc=exc: f"{wire.echo(key)}: {exc}")
+            return None
+        if not math.isfinite(reading.stamp) or reading.seq < 0 or math.isnan(reading.range):
+            self.rejected.count("bad_range", lambda: f"{wire.echo(key)}: a stamp that is not "
+                                "finite, a negative seq or a NaN range")
+            return None
+        return reading
 
     def _housekeeping(self, now: float) -> None:
         for member in self.members:
@@ -375,9 +404,11 @@ class Fleet:
         for member in attached:
             try:
                 member.cmd.put(encode(Twist(0.0, 0.0)))
-                self.session.get(keys.delete_key(self.prefix), zenoh.handlers.Callback(
-                    lambda reply: None, outstanding.release, indirect=False),
-                    payload=encode(DeleteRequest(member.robot_id)), timeout=DELETE_TIMEOUT)
+                self.session.get(keys.robot_delete_key(self.prefix, member.robot_id),
+                                 zenoh.handlers.Callback(lambda reply: None,
+                                                         outstanding.release, indirect=False),
+                                 payload=encode(DeleteRequest(member.robot_id)),
+                                 timeout=DELETE_TIMEOUT)
             except zenoh.ZError as exc:
                 log.warning("%s: could not delete the body: %s", member.robot_id, exc)
                 outstanding.release()

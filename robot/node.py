@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import logging
 
+from common import args as flags
 from common import keys
-from common.args import add_region_arguments, check_positive, region_from_args
+from common.args import add_region_arguments, region_from_args
 from common.description import load_description
 from common.errors import WallsimError
 from common.logs import setup_logging
@@ -33,22 +34,26 @@ MAX_FLEET = 10_000
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--id", default=None, help="robot id (default: the server names it)")
-    parser.add_argument("--count", type=int, default=1, metavar="N",
-                        help="run N robots in this process, on one session (default 1)")
+    parser.add_argument("--id", type=flags.robot_id, default=None,
+                        help="robot id (default: the server names it)")
+    parser.add_argument("--count", type=flags.integer(1, MAX_FLEET), default=1, metavar="N",
+                        help=f"run N robots in this process, on one session, N in [1, "
+                        f"{MAX_FLEET}] (default 1)")
     parser.add_argument("--id-prefix", default=None, metavar="P",
                         help="with --count: name the robots P0, P1, ... (default: the server "
                         "names them)")
-    parser.add_argument("--description", default=None, metavar="FILE",
+    parser.add_argument("--description", type=flags.input_file, default=None, metavar="FILE",
                         help="robot description YAML (default: the shipped default robot)")
-    parser.add_argument("--params", default=None, metavar="FILE",
+    parser.add_argument("--params", type=flags.input_file, default=None, metavar="FILE",
                         help="wall follower parameters YAML (default: the shipped defaults)")
     add_region_arguments(parser)
-    parser.add_argument("--seed", type=int, default=None,
-                        help="start pose seed (with --count: robot i gets seed + i)")
-    parser.add_argument("--prefix", default=keys.DEFAULT_PREFIX)
-    parser.add_argument("--spawn-timeout", type=float, default=30.0, metavar="S",
-                        help="wall seconds to wait for a server (default %(default)s)")
+    parser.add_argument("--seed", type=flags.seed, default=None,
+                        help="start pose seed, in [0, 2^63) (with --count: robot i gets "
+                        "seed + i)")
+    parser.add_argument("--prefix", type=flags.prefix, default=keys.DEFAULT_PREFIX)
+    parser.add_argument("--spawn-timeout", type=flags.number(0, 86400, unit="s"), default=30.0,
+                        metavar="S", help="wall seconds to wait for a server, in [0, 86400] "
+                        "(default %(default)s)")
     add_zenoh_arguments(parser, default_mode="client", default_connect=[DEFAULT_ENDPOINT])
 
 
@@ -71,7 +76,6 @@ def fleet_options(args) -> FleetOptions:
     if args.seed is not None and not 0 <= args.seed < 2**63 - args.count:
         raise WallsimError("--seed", f"expected an integer in [0, 2^63), got {args.seed}")
     seeds = [None if args.seed is None else args.seed + i for i in range(args.count)]
-    check_positive(args.spawn_timeout, "--spawn-timeout")
     return FleetOptions(args.prefix, ids, region_from_args(args), seeds, args.spawn_timeout)
 
 
@@ -79,6 +83,9 @@ def run(args) -> int:
     setup_logging()
     options = fleet_options(args)
     description = load_description(args.description)
+    if not description.sensors:
+        raise WallsimError(args.description or "description", "sensors: the wall follower "
+                           "needs at least one sonar, got none")
     params = load_params(args.params)
     stop = stop_on_signals()
     fleet = None
