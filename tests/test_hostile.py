@@ -349,10 +349,12 @@ def test_a_body_whose_token_never_comes_is_deleted_after_the_grace(tmp_path):
         token = session.liveliness().declare_token(keys.alive_key(P, "owned"))
         spawned(session, id="owned", pose=Pose(2.0, 3.0, 0.0))
         spawned(session, id="orphan", pose=Pose(2.0, 4.0, 0.0))  # no token, ever
+        spawned(session, id="kept", pose=Pose(2.0, 5.0, 0.0), static=True)  # no client: kept
         deadline = time.monotonic() + 20
         while "orphan" in status(session).robots:  # a status has no stream: ask again
             assert time.monotonic() < deadline, "the orphan body was never deleted"
-        assert status(session).robots == ["owned"]  # its grace has passed too: it stays
+        # their graces have passed too: the owned one and the static one stay
+        assert sorted(status(session).robots) == ["kept", "owned"]
         log = (tmp_path / "server.log").read_text()
         assert "deleted orphan (no liveliness token within 1 s of its spawn)" in log
         del token
