@@ -59,6 +59,8 @@ class EpisodeRecord:
     collisions: int = 0
     found_wall_at: float | None = None
     tracking_losses: int = 0
+    start_fallback: bool | None = None  # the start is the map's default pose (no free try)
+    start_tries: int | None = None  # random tries the placement took (50: all failed)
 
 
 # ---------------------------------------------------------------------- in one process
@@ -70,7 +72,8 @@ def run_inproc(spec: EpisodeSpec, world_map, description: RobotDescription, para
     world.reset(spec.seed)
     placement = world.spawn(EPISODE_ROBOT, description, region=spec.region, seed=spec.seed)
     pilot = Pilot(description, params)
-    record = EpisodeRecord(spec, (placement.pose.x, placement.pose.y, placement.pose.theta))
+    record = EpisodeRecord(spec, (placement.pose.x, placement.pose.y, placement.pose.theta),
+                           start_fallback=placement.fallback, start_tries=placement.tries)
     while world.sim_time < spec.duration - 1e-9:
         result = world.step_to_next_reading()
         record.collisions += sum(e.stamp <= spec.duration + 1e-9 for e in result.collisions)
@@ -199,6 +202,13 @@ def run_zenoh(spec: EpisodeSpec, server: LockstepServer, log_path: Path,
                 subscriber.undeclare()
     record.tracked = _tracked_at(record)
     return record
+
+
+def replay_placement(spec: EpisodeSpec, world_map, description: RobotDescription):
+    """The placement a server makes for this episode's robot (the same seed, region and
+    map give the same draws), for transports that do not report it."""
+    return World(world_map).spawn(EPISODE_ROBOT, description, region=spec.region,
+                                  seed=spec.seed)
 
 
 def _tracked_at(record: EpisodeRecord) -> list[bool]:

@@ -22,13 +22,14 @@ from pathlib import Path
 from common.args import add_region_arguments, region_from_args, resolve_map
 from common.description import load_description
 from common.errors import WallsimError
-from common.maps import load_map
+from common.maps import WorldMap, load_map
 from common.processes import free_endpoint
 from lab.episodes import (
     EpisodeRecord,
     EpisodeSpec,
     LockstepServer,
     as_arrays,
+    replay_placement,
     run_inproc,
     run_zenoh,
     start_pose,
@@ -37,9 +38,9 @@ from lab.metrics import Limits, Trajectory, episode_metrics, summarize
 from robot.controller import load_params
 from server.faults import parse_fault
 
-EPISODE_KEYS = ("seed", "start", "success", "collisions", "found_wall_at", "wall",
-                "time_in_band", "time_in_limits", "mean_abs_error", "tracking_losses", "laps",
-                "distance_travelled")
+EPISODE_KEYS = ("seed", "start", "start_fallback", "start_tries", "success", "collisions",
+                "found_wall_at", "wall", "time_in_band", "time_in_limits", "mean_abs_error",
+                "tracking_losses", "laps", "distance_travelled")
 
 
 def add_arguments(parser) -> None:
@@ -84,6 +85,7 @@ def _validate(args):
     region = region_from_args(args)
     map_path = resolve_map(args.map)
     world_map = load_map(map_path)
+    _check_region(region, world_map)
     if args.plot:
         try:
             import matplotlib  # noqa: F401
@@ -91,6 +93,19 @@ def _validate(args):
             raise WallsimError("--plot", "needs matplotlib: pip install 'wallsim[plot]'") \
                 from None
     return map_path, world_map, region
+
+
+def _check_region(region, world_map) -> None:
+    """A start region that misses the map entirely can only ever give the default pose."""
+    if region is None:
+        return
+    xmin, ymin, xmax, ymax = world_map.bounds
+    (x0, x1), (y0, y1) = region.x, region.y
+    if x1 < xmin or x0 > xmax or y1 < ymin or y0 > ymax:
+        raise WallsimError("--x-range/--y-range",
+                           f"the region x {x0:g} .. {x1:g}, y {y0:g} .. {y1:g} lies outside "
+                           f"the map {world_map.name!r} (x {xmin:g} .. {xmax:g}, "
+                           f"y {ymin:g} .. {ymax:g})")
 
 
 def run(args) -> int:
@@ -101,14 +116,19 @@ def run(args) -> int:
     specs = [EpisodeSpec(i, args.seed + i, args.duration, region) for i in range(args.episodes)]
     progress = Progress(len(specs), enabled=not args.quiet and sys.stderr.isatty())
     if args.transport == "inproc":
-        records = _run_inproc_all(specs, map_path, args, faults, progress)
+        records = _run_inproc_all(specs, world_map, args, faults, progress)
     else:
         records = _run_zenoh_all(specs, map_path, args, faults, progress)
+        for record in records:  # the server does not report it; the same draws replay it
+            placement = replay_placement(record.spec, world_map, description)
+            record.start_fallback, record.start_tries = placement.fallback, placement.tries
     progress.done()
     limits = Limits.for_params(params, min(s.max_range for s in description.sensors))
     episodes = [_episode(record, world_map, limits) for record in records]
     summary = summarize([metrics for _, metrics in episodes])
+    summary["start_fallbacks"] = sum(bool(r.start_fallback) for r in records)
     print(format_table(episodes, summary))
+    _warn_fallbacks(summary["start_fallbacks"], len(records), world_map)
     report = {"map": str(args.map), "transport": args.transport, "duration": args.duration,
               "episodes": [row for row, _ in episodes], "summary": summary}
     if args.json:
@@ -128,7 +148,9 @@ def _episode(record: EpisodeRecord, world_map, limits: Limits):
                               collisions=record.collisions,
                               tracking_losses=record.tracking_losses,
                               found_wall_at=record.found_wall_at)
-    row = {"seed": record.spec.seed, "start": start_pose(record), "success": metrics.success,
+    row = {"seed": record.spec.seed, "start": start_pose(record),
+           "start_fallback": record.start_fallback, "start_tries": record.start_tries,
+           "success": metrics.success,
            "collisions": metrics.collisions, "found_wall_at": metrics.found_wall_at,
            "wall": metrics.wall, "time_in_band": metrics.time_in_band,
            "time_in_limits": metrics.time_in_limits, "mean_abs_error": metrics.mean_abs_error,
@@ -141,8 +163,24 @@ def _episode(record: EpisodeRecord, world_map, limits: Limits):
 _worker_state: dict = {}
 
 
-def _init_worker(map_path: str, description_path, params_path, faults: list[str]) -> None:
-    _worker_state.update(world_map=load_map(map_path),
+def _warn_fallbacks(count: int, total: int, world_map) -> None:
+    if not count:
+        return
+    spawn = world_map.spawn
+    where = f"the map's default pose ({spawn.x:g}, {spawn.y:g})"
+    if count == total:
+        print(f"warning: every start ({count} of {total}) fell back to {where}: the start "
+              "region has no free place for the robot", file=sys.stderr)
+    else:
+        print(f"warning: {count} of {total} starts fell back to {where}", file=sys.stderr)
+
+
+def _init_worker(world_map, description_path, params_path, faults: list[str]) -> None:
+    """A worker's state; ``world_map`` is the parent's WorldMap (pickled: the map is loaded
+    once per eval) or a path to load."""
+    if not isinstance(world_map, WorldMap):
+        world_map = load_map(world_map)
+    _worker_state.update(world_map=world_map,
                          description=load_description(description_path),
                          params=load_params(params_path),
                          faults=[parse_fault(f) for f in faults])
@@ -153,8 +191,8 @@ def _run_one_inproc(spec: EpisodeSpec) -> EpisodeRecord:
     return run_inproc(spec, s["world_map"], s["description"], s["params"], s["faults"])
 
 
-def _run_inproc_all(specs, map_path, args, faults, progress) -> list[EpisodeRecord]:
-    init = (str(map_path), args.description, args.params, faults)
+def _run_inproc_all(specs, world_map, args, faults, progress) -> list[EpisodeRecord]:
+    init = (world_map, args.description, args.params, faults)
     if args.jobs == 1:
         _init_worker(*init)
         records = []
@@ -250,12 +288,13 @@ def _fmt(value, spec: str = ".2f", scale: float = 1.0, unit: str = "") -> str:
 
 
 def format_table(episodes, summary: dict) -> str:
-    head = (f"{'seed':>5} {'ok':>3} {'bumps':>5} {'found':>7} {'wall':>7} {'band':>7} "
-            f"{'limits':>7} {'err':>6} {'lost':>4} {'laps':>5} {'dist':>7}")
+    head = (f"{'seed':>5} {'start':>7} {'ok':>3} {'bumps':>5} {'found':>7} {'wall':>7} "
+            f"{'band':>7} {'limits':>7} {'err':>6} {'lost':>4} {'laps':>5} {'dist':>7}")
     lines = [head, "-" * len(head)]
     for row, _ in episodes:
         lines.append(
-            f"{row['seed']:>5} {'yes' if row['success'] else 'NO':>3} {row['collisions']:>5} "
+            f"{row['seed']:>5} {_start_words(row):>7} {'yes' if row['success'] else 'NO':>3} "
+            f"{row['collisions']:>5} "
             f"{_fmt(row['found_wall_at'], '.1f', unit='s'):>7} {row['wall'] or '-':>7} "
             f"{_fmt(row['time_in_band'], '.1f', 100, '%'):>7} "
             f"{_fmt(row['time_in_limits'], '.1f', 100, '%'):>7} "
@@ -265,7 +304,8 @@ def format_table(episodes, summary: dict) -> str:
     s = summary
     lines.append(
         f"episodes {s['episodes']}, success rate {_fmt(s['success_rate'], '.1f', 100, '%')}, "
-        f"collisions {s['collisions']}, tracking losses {s['tracking_losses']}; medians: "
+        f"collisions {s['collisions']}, tracking losses {s['tracking_losses']}, "
+        f"start fallbacks {s.get('start_fallbacks', 0)}; medians: "
         f"found at {_fmt(s['median_found_wall_at'], '.1f', unit=' s')}, "
         f"in band {_fmt(s['median_time_in_band'], '.1f', 100, '%')}, "
         f"in limits {_fmt(s['median_time_in_limits'], '.1f', 100, '%')}, "
@@ -273,6 +313,15 @@ def format_table(episodes, summary: dict) -> str:
         f"laps {_fmt(s['median_laps'], '.1f')}, "
         f"distance {_fmt(s['median_distance_travelled'], '.0f', unit=' m')}")
     return "\n".join(lines)
+
+
+def _start_words(row: dict) -> str:
+    """How the start was found: "try N" (the Nth random try was free) or "DEFAULT" (none
+    was: the map's default pose)."""
+    if row.get("start_fallback"):
+        return "DEFAULT"
+    tries = row.get("start_tries")
+    return "-" if not tries else f"try {tries}"
 
 
 def write_csv(path: Path, rows: list[dict]) -> None:

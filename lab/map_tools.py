@@ -5,13 +5,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
 import shapely
 
 from common.errors import WallsimError
-from common.maps import WorldMap, load_map
+from common.maps import MapLimits, WorldMap, load_map
+from common.maps.image import EDGE_WALL
+from common.maps.limits import ENVIRONMENT
 
 FREE_PIXEL = 254  # map_server's conventional grey levels: white free, black occupied
 WALL_PIXEL = 0
@@ -26,6 +29,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     check.add_argument(
         "--json", action="store_true", help="print one JSON object: name, bounds, segments"
     )
+    check.add_argument(
+        "--min-speck", type=int, default=None, metavar="N",
+        help="image maps: drop occupied blobs of fewer than N pixels (the YAML's min_speck)",
+    )
+    defaults = MapLimits()
+    for name in ("pixels", "segments", "wall_segments", "yaml_nodes"):
+        check.add_argument(
+            "--max-" + name.replace("_", "-"), type=int, default=None, metavar="N",
+            dest=f"max_{name}",
+            help=f"raise the limit on {name.replace('_', ' ')} (default "
+            f"{getattr(defaults, name):,}, or {ENVIRONMENT})",
+        )
     check.set_defaults(_map_run=run_check)
 
     render = sub.add_parser("render", help="draw a map's walls into a map_server YAML + PGM")
@@ -51,7 +66,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_check(args: argparse.Namespace) -> int:
-    world = load_map(args.path)
+    if args.min_speck is not None and args.min_speck < 0:
+        raise WallsimError("--min-speck", f"expected 0 or more pixels, got {args.min_speck}")
+    limits = MapLimits.from_environment().raised(
+        pixels=args.max_pixels, segments=args.max_segments,
+        wall_segments=args.max_wall_segments, yaml_nodes=args.max_yaml_nodes,
+    )
+    world = load_map(args.path, limits, min_speck=args.min_speck)
     if args.json:
         print(
             json.dumps(
@@ -60,7 +81,24 @@ def run_check(args: argparse.Namespace) -> int:
         )
     else:
         print(describe(world))
+    for warning in warnings(world):
+        print(f"warning: {world.source}: {warning}", file=sys.stderr)
     return 0
+
+
+def warnings(world: WorldMap) -> list[str]:
+    """What a user should know about a map that loads."""
+    grid = world.grid
+    if grid is None:
+        return []
+    touching = grid.edge_free_cells()
+    if not touching:
+        return []
+    if grid.open:
+        return [f"{touching} free cells touch the image edge and the map is open: robots "
+                "can drive to the edge, where sonars see nothing"]
+    return [f"{touching} free cells touch the image edge: the edge is a wall there "
+            f"({EDGE_WALL}); draw the wall, or set open: true for an open world"]
 
 
 def describe(world: WorldMap) -> str:
@@ -71,8 +109,13 @@ def describe(world: WorldMap) -> str:
         f"  bounds:   x {xmin:g} .. {xmax:g} m, y {ymin:g} .. {ymax:g} m"
         f" ({xmax - xmin:g} x {ymax - ymin:g} m)",
         f"  segments: {len(world.segments)}",
+        f"  walls:    {len(world.wall_names)} ({_names(world.wall_names)})",
         f"  spawn:    x {spawn.x:g} m, y {spawn.y:g} m, theta {spawn.theta:g} rad",
     ]
+    if world.grid is not None:
+        height, width = world.grid.shape
+        lines.insert(2, f"  image:    {width} x {height} px at {world.grid.resolution:g} m/px,"
+                        f" edge {'open' if world.grid.open else 'a wall'}")
     if world.start_region is not None:
         (x0, x1), (y0, y1) = world.start_region.x, world.start_region.y
         lines.append(f"  start region: x {x0:g} .. {x1:g} m, y {y0:g} .. {y1:g} m")
@@ -160,6 +203,10 @@ def image_map_yaml(
         (x0, x1), (y0, y1) = world.start_region.x, world.start_region.y
         lines.append(f"start_region: {{x: [{_num(x0)}, {_num(x1)}], y: [{_num(y0)}, {_num(y1)}]}}")
     return "\n".join(lines) + "\n"
+
+
+def _names(names: tuple[str, ...]) -> str:
+    return ", ".join(names) if len(names) <= 4 else f"{names[0]}, {names[1]}, ..., {names[-1]}"
 
 
 def _num(value: float) -> str:

@@ -185,15 +185,19 @@ class World:
         region is used, and without either the default spawn position.
         """
         region = region or self.map.start_region
+        tries = 0
         if region is not None:
-            (x0, x1), (y0, y1) = sorted(region.x), sorted(region.y)
-            for tries in range(1, PLACEMENT_TRIES + 1):
-                x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
+            while tries < PLACEMENT_TRIES:
+                # maps-wild: the map draws x, y (vector maps: uniform in the region, as
+                # before; image maps: on free cells in it); None: no free cell to try
+                xy = self.map.sample_free(region, radius, rng)
+                if xy is None:
+                    break
+                tries += 1
+                x, y = xy
                 theta = rng.uniform(-math.pi, math.pi)
                 if self.is_free(x, y, radius):
                     return Placement(Pose(float(x), float(y), float(theta)), False, tries)
-        else:
-            tries = 0
         spawn = self.map.spawn
         theta = float(rng.uniform(-math.pi, math.pi))
         return Placement(Pose(spawn.x, spawn.y, theta), region is not None, tries)
@@ -447,9 +451,10 @@ class World:
                 & (xy[:, 1] - radius >= ymin) & (xy[:, 1] + radius <= ymax))
 
     def _free(self, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:
-        """Footprints clear of every wall and inside the arena bounds."""
+        """Footprints clear of every wall and inside the arena bounds (and, on an image
+        map, on free cells clear of occupied and unknown ones: maps-wild)."""
         clear = point_segment_distance(xy, self._segments) > radius
-        return self._inside(xy, radius) & clear
+        return self._inside(xy, radius) & clear & self.map.start_is_free(xy, radius)
 
     def _clearance_at(self, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:
         """A lower bound of how far each footprint can move before touching a wall or the

@@ -14,7 +14,7 @@ import yaml
 from PIL import Image
 
 from common.errors import WallsimError
-from common.maps import load_map
+from common.maps import load_map, occupancy_segments
 
 ROOT = Path(__file__).resolve().parents[1]
 MAPS = ROOT / "maps"
@@ -62,6 +62,17 @@ def write_image_map(folder: Path, pixels: np.ndarray, *, res=1.0, origin=(0.0, 0
 
 def white(height: int, width: int) -> np.ndarray:
     return np.full((height, width), 254, dtype=np.uint8)
+
+
+def outline(world) -> np.ndarray:
+    """An image map's traced walls: its segments without the image edge's."""
+    names = np.array(world.wall_names + ("",))
+    return world.segments[names[world.wall_ids] != "image_edge"]
+
+
+def bounds_of(segments: np.ndarray) -> tuple[float, float, float, float]:
+    xs, ys = segments[:, [0, 2]], segments[:, [1, 3]]
+    return (xs.min(), ys.min(), xs.max(), ys.max())
 
 
 def sorted_segments(segments: np.ndarray) -> list[tuple[float, ...]]:
@@ -128,17 +139,18 @@ def test_image_version_has_nearly_the_same_walls(name):
 
 @pytest.mark.parametrize("name", ["d", "dd"])
 def test_image_edges_are_merged_into_runs(name):
-    image = load_map(MAPS / f"{name}_image.yaml")
     occupied = np.asarray(Image.open(MAPS / f"{name}.pgm")) < 128
+    runs = occupancy_segments(occupied, (0.0, 0.0), RESOLUTION)  # no simplification
     padded = np.pad(occupied, 1)
     pixel_edges = np.count_nonzero(np.diff(padded, axis=0)) + np.count_nonzero(
         np.diff(padded, axis=1)
     )
-    assert len(image.segments) < pixel_edges / 4
-    lengths = np.hypot(
-        image.segments[:, 2] - image.segments[:, 0], image.segments[:, 3] - image.segments[:, 1]
-    )
+    assert len(runs) < pixel_edges / 4
+    lengths = np.hypot(runs[:, 2] - runs[:, 0], runs[:, 3] - runs[:, 1])
     assert lengths.sum() == pytest.approx(pixel_edges * RESOLUTION)  # the same boundary, merged
+    image = load_map(MAPS / f"{name}_image.yaml")
+    assert len(image.segments) < len(runs) / 2  # the staircases along the curves, simplified
+    assert "image_edge" not in image.wall_names  # the frame covers the image's edge
 
 
 # --- map_server images -------------------------------------------------------------------
@@ -148,9 +160,9 @@ def test_filled_rectangle_gives_exactly_four_segments(tmp_path):
     pixels = white(20, 30)
     pixels[5:15, 3:23] = 0  # rows 5..14, columns 3..22
     world = load_map(write_image_map(tmp_path, pixels, res=0.5))
-    assert len(world.segments) == 4
+    assert len(outline(world)) == 4
     # rows 5..14 of 20 are y = (20 - 15) * 0.5 .. (20 - 5) * 0.5
-    assert world.walls.bounds == pytest.approx((1.5, 2.5, 11.5, 7.5))
+    assert bounds_of(outline(world)) == pytest.approx((1.5, 2.5, 11.5, 7.5))
 
 
 def test_single_pixel_lands_where_the_row_flip_and_origin_say(tmp_path):
@@ -160,7 +172,7 @@ def test_single_pixel_lands_where_the_row_flip_and_origin_say(tmp_path):
     x0, y0 = -1.0 + 5 * 0.5, 2.0 + (10 - 2 - 1) * 0.5  # (1.5, 5.5)
     x1, y1 = x0 + 0.5, y0 + 0.5
     expected = [(x0, y0, x1, y0), (x0, y1, x1, y1), (x0, y0, x0, y1), (x1, y0, x1, y1)]
-    assert np.allclose(sorted_segments(world.segments), sorted(expected))
+    assert np.allclose(sorted_segments(outline(world)), sorted(expected))
     assert world.bounds == pytest.approx((-1.0, 2.0, 3.0, 7.0))
 
 
@@ -169,7 +181,7 @@ def test_negate_swaps_black_and_white(tmp_path):
     pixels[3:6, 4] = 0
     plain = load_map(write_image_map(tmp_path, pixels, name="plain.pgm"))
     negated = load_map(write_image_map(tmp_path, 255 - pixels, negate=1, name="negated.pgm"))
-    assert len(plain.segments) == 4
+    assert len(outline(plain)) == 4
     assert sorted_segments(negated.segments) == sorted_segments(plain.segments)
 
 
@@ -179,7 +191,7 @@ def test_rgb_png_uses_luminance(tmp_path):
     rgb[4, 4] = (0, 0, 255)  # pure blue is dark (luminance 29): occupied
     rgb[1, 4] = (255, 255, 0)  # yellow is light (luminance 226): free
     world = load_map(write_image_map(tmp_path, rgb, name="rgb.png"))
-    assert len(world.segments) == 8  # two separate squares
+    assert len(outline(world)) == 8  # two separate squares
 
 
 def test_rgba_png_transparent_pixels_are_not_walls(tmp_path):
@@ -187,8 +199,8 @@ def test_rgba_png_transparent_pixels_are_not_walls(tmp_path):
     rgba[1, 1] = (0, 0, 0, 255)  # opaque black: occupied
     rgba[4, 4] = (0, 0, 0, 0)  # fully transparent black: unknown, not a wall
     world = load_map(write_image_map(tmp_path, rgba, name="rgba.png"))
-    assert len(world.segments) == 4
-    assert world.walls.bounds == pytest.approx((1.0, 4.0, 2.0, 5.0))
+    assert sorted_segments(outline(world)) == sorted_segments(
+        np.array([(1, 4, 2, 4), (2, 4, 2, 5), (2, 5, 1, 5), (1, 5, 1, 4)], dtype=float))
 
 
 def test_ascii_p2_pgm(tmp_path):
@@ -199,8 +211,8 @@ def test_ascii_p2_pgm(tmp_path):
         "image: plain.pgm\n" + IMAGE_HEADER.format(res=1.0, ox=0.0, oy=0.0, negate=0)
     )
     world = load_map(yaml_path)
-    assert len(world.segments) == 4
-    assert world.walls.bounds == pytest.approx((1.0, 1.0, 3.0, 2.0))
+    assert len(outline(world)) == 4
+    assert bounds_of(outline(world)) == pytest.approx((1.0, 1.0, 3.0, 2.0))
     assert world.name == "plain"  # no name key: the YAML file's stem
 
 
@@ -209,7 +221,8 @@ def test_raw_mode_reads_percentages(tmp_path):
     pixels[2, 2] = 100  # 100 %: occupied
     pixels[0, 0] = 255  # unknown
     world = load_map(write_image_map(tmp_path, pixels, extra="mode: raw\n", name="raw.pgm"))
-    assert world.walls.bounds == pytest.approx((2.0, 2.0, 3.0, 3.0))
+    assert bounds_of(outline(world)) == pytest.approx((2.0, 2.0, 3.0, 3.0))
+    assert world.start_is_free([[0.5, 4.5], [4.5, 4.5]], 0.1).tolist() == [False, True]
 
 
 def test_default_spawn_is_free_and_half_a_metre_from_walls(tmp_path):

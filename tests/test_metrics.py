@@ -368,10 +368,11 @@ def test_image_walls_are_blobs_of_touching_cells(tmp_path):
     cells[13, 13] = cells[14, 14] = True  # touching diagonally: one wall
     cells[17, 2:6] = True  # a bar on its own
     world = load_map(write_image(tmp_path, cells))
-    assert world.wall_names == ("wall0", "wall1", "wall2")
+    assert world.wall_names == ("wall0", "wall1", "wall2", "image_edge")
     # by bounding box: the ring (11 x 11), the bar (4 x 1: as large as the pair's 2 x 2, but
-    # wider + higher), the diagonal pair (6 segments: the edges between them merge into runs)
-    assert np.bincount(world.wall_ids).tolist() == [8, 4, 6]
+    # wider + higher), the diagonal pair (8 segments: two squares meeting at a corner), and
+    # last the image's edge, a wall of its own (4 segments)
+    assert np.bincount(world.wall_ids).tolist() == [8, 4, 8, 4]
     assert lines(world, 0).bounds == (1.0, 8.0, 12.0, 19.0)  # image rows 1..11 of 20 (0 on top)
 
 

@@ -1,41 +1,64 @@
 """ROS map_server maps: an image and its YAML traced into wall segments.
 
 Occupancy follows map_server's rules (negate, thresholds, trinary/scale/raw, alpha); the
-boundary between occupied and other cells becomes segments, collinear cell edges merged;
-blobs of touching occupied cells are one wall each.
+boundary between occupied and other cells becomes straight runs, linked into chains and
+simplified within ``simplify`` pixels (common/maps/outline.py); blobs of touching occupied
+cells are one wall each, and the image's edge is a wall of its own (``image_edge``) unless
+the map is ``open``. The free cells become the map's OccupancyGrid (placement).
 """
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
 from common.errors import WallsimError
+from common.maps.grid import OccupancyGrid
+from common.maps.limits import MapLimits, over_limit
+from common.maps.outline import boundary_runs, link_chains, simplify
+from common.maps.raster import row_runs, run_components
 from common.maps.schema import ImageMapSpec
-from common.maps.world_map import WorldMap, components, number_walls, build_world_map
+from common.maps.world_map import WorldMap, build_world_map, number_walls
 from common.messages import Pose
 
-SPAWN_CLEARANCE = 0.5  # m; the default spawn of an image map keeps this far from walls
+SPAWN_CLEARANCE = 0.5  # m: the default spawn's room, the shipped robot's 0.2 m radius + 0.3 m
+EDGE_WALL = "image_edge"  # the name of the wall along the image's edge
 IMAGE_MODES = ("trinary", "scale", "raw")
 
 
-def image_map(path: Path, spec: ImageMapSpec) -> WorldMap:
+def image_map(path: Path, spec: ImageMapSpec, limits: MapLimits,
+              min_speck: int | None = None) -> WorldMap:
     _check_image_spec(path, spec)
-    grey, alpha = _read_image(path, spec.image)
+    grey, alpha = _read_image(path, spec.image, limits)
     occupied, free = _classify(grey, alpha, spec)
+    del grey, alpha
     height, width = occupied.shape
     ox, oy, _ = spec.origin
     res = spec.resolution
     bounds = (ox, oy, ox + width * res, oy + height * res)
-    segments, cells = _occupancy_segments(occupied, (ox, oy), res)
-    ids = number_walls(segments, _occupied_blobs(occupied)[cells])
-    spawn = spec.spawn or _default_spawn(path, occupied, free, (ox, oy), res)
+    blobs = _Blobs(occupied)
+    speck = spec.min_speck if min_speck is None else min_speck
+    if speck > 1:
+        blobs.drop_smaller(speck, occupied, free)
+    lattice, blob = _outline(occupied, blobs, spec.simplify)
+    edge = np.zeros((0, 4)) if spec.open else _edge_segments(occupied)
+    count = len(lattice) + len(edge)
+    if count > limits.segments:
+        raise WallsimError(path, over_limit("segments", f"the outline has {count:,} segments",
+                                            limits.segments))
+    walls = number_walls(lattice, blob) if len(blob) else np.zeros(0, dtype=np.intp)
+    blob_walls = int(walls.max()) + 1 if len(walls) else 0
+    ids = np.concatenate([walls, np.full(len(edge), blob_walls, dtype=np.intp)])
+    names = tuple(f"wall{i}" for i in range(blob_walls)) + ((EDGE_WALL,) if len(edge) else ())
+    segments = np.vstack([lattice, edge]) * res + np.array([ox, oy, ox, oy])
+    grid = OccupancyGrid(free, (ox, oy), res, open=spec.open)
+    spawn = spec.spawn or _default_spawn(path, grid)
     name = spec.name if spec.name is not None else path.stem
     return build_world_map(
-        path, name, bounds, segments, spawn, spec.start_region, "image extent", (ids, ())
+        path, name, bounds, segments, spawn, spec.start_region, "image extent", (ids, names),
+        grid,
     )
 
 
@@ -58,13 +81,20 @@ def _check_image_spec(path: Path, spec: ImageMapSpec) -> None:
         raise WallsimError(path, "name: expected a non-empty string")
 
 
-def _read_image(path: Path, image: str) -> tuple[np.ndarray, np.ndarray | None]:
-    """Grey levels (uint8, row 0 at the top) and the alpha channel if the image has one."""
+def _read_image(path: Path, image: str, limits: MapLimits
+                ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Grey levels (uint8, row 0 at the top) and the alpha channel if the image has one.
+    The size is checked from the header, before any pixel is decoded."""
     image_path = path.parent / image
     if not image_path.is_file():
         raise WallsimError(path, f"image: file not found: {image_path}")
     try:
         with Image.open(image_path) as img:
+            width, height = img.size
+            if width * height > limits.pixels:
+                raise WallsimError(path, over_limit(
+                    "pixels", f"image: {image_path.name} is {width:,} x {height:,} px",
+                    limits.pixels))
             img.load()
             return _grey_and_alpha(path, img)
     except WallsimError:
@@ -88,16 +118,18 @@ def _grey_and_alpha(path: Path, img: Image.Image) -> tuple[np.ndarray, np.ndarra
 def _classify(
     grey: np.ndarray, alpha: np.ndarray | None, spec: ImageMapSpec
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Occupied and free cells, by map_server's rules; the rest is unknown."""
+    """Occupied and free cells, by map_server's rules; the rest is unknown. The rules are
+    applied to the 256 grey levels once, then looked up per pixel."""
+    value = np.arange(256, dtype=np.float64)
     if spec.mode == "raw":  # the pixel value is the occupancy in percent; 101..255 unknown
-        value = grey.astype(np.float64)
         occupied = (value >= spec.occupied_thresh * 100) & (value <= 100)
         free = value <= spec.free_thresh * 100
     else:
-        shade = grey.astype(np.float64) / 255.0
+        shade = value / 255.0
         p = shade if spec.negate else 1.0 - shade
         occupied = p > spec.occupied_thresh
         free = p < spec.free_thresh
+    occupied, free = occupied[grey], free[grey]
     if alpha is not None:  # a fully transparent pixel is unknown, whatever its colour
         transparent = alpha == 0
         occupied &= ~transparent
@@ -106,123 +138,98 @@ def _classify(
 
 
 def occupancy_segments(
-    occupied: np.ndarray, origin: tuple[float, float], resolution: float
+    occupied: np.ndarray, origin: tuple[float, float], resolution: float,
+    tolerance: float = 0.0,
 ) -> np.ndarray:
     """The boundary between occupied and other cells as (N, 4) segments in metres.
 
-    ``occupied`` is image-ordered (row 0 at the top). Collinear cell edges are merged into
-    maximal runs; outside the image counts as not occupied.
+    ``occupied`` is image-ordered (row 0 at the top); outside the image counts as not
+    occupied. Collinear cell edges are merged into maximal runs; with ``tolerance`` > 0
+    (pixels) the outline is simplified as image maps are (see ``simplify``).
     """
-    return _occupancy_segments(occupied, origin, resolution)[0]
-
-
-def _occupancy_segments(
-    occupied: np.ndarray, origin: tuple[float, float], resolution: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """occupancy_segments, plus for each segment the flat index into ``occupied`` (image
-    order) of an occupied cell it bounds (the one beside its first cell edge)."""
-    height, width = occupied.shape
-    grid = np.ascontiguousarray(occupied[::-1], dtype=bool)  # grid[j, i]: row j from the bottom
+    lattice, _ = _outline(occupied, _Blobs(occupied), tolerance)
     ox, oy = origin
-    level, start, end = _edge_runs(grid)  # horizontal edges at y = level
-    horizontal = np.column_stack([start, level, end, level])
-    below = level - 1  # the edge at level j lies between rows j - 1 and j
-    row = np.where((below >= 0) & grid[np.maximum(below, 0), start], below, level)
-    horizontal_cells = (height - 1 - row) * width + start
-    level, start, end = _edge_runs(grid.T)  # vertical edges at x = level
-    vertical = np.column_stack([level, start, level, end])
-    left = level - 1
-    column = np.where((left >= 0) & grid[start, np.maximum(left, 0)], left, level)
-    vertical_cells = (height - 1 - start) * width + column
-    cells = np.vstack([horizontal, vertical]).astype(np.float64)
-    segments = cells * resolution + np.array([ox, oy, ox, oy])
-    return segments, np.concatenate([horizontal_cells, vertical_cells]).astype(np.intp)
+    return lattice * resolution + np.array([ox, oy, ox, oy])
 
 
-def _occupied_blobs(occupied: np.ndarray) -> np.ndarray:
-    """A label for every cell (flat, image order): occupied cells that touch, sideways or
-    diagonally (8-connectivity), share one; other cells are -1.
+class _Blobs:
+    """Blobs of occupied cells touching sideways or diagonally (8-connectivity), as row
+    runs: a thick wall drawn in an image is one blob whose boundary is two or more closed
+    outlines (the outside and inside of a ring); labelling blobs makes it one wall."""
 
-    A thick wall drawn in an image is one blob of cells whose boundary is two or more closed
-    outlines (outside and inside of a ring); labelling the blobs makes it one wall.
-    """
+    def __init__(self, occupied: np.ndarray):
+        self.width = occupied.shape[1]
+        self.rows, self.starts, self.ends = row_runs(occupied)
+        self.labels = run_components(self.rows, self.starts, self.ends, self.width,
+                                     diagonal=True)
+
+    def drop_smaller(self, pixels: int, occupied: np.ndarray, free: np.ndarray) -> None:
+        """Blobs of fewer than ``pixels`` cells become free floor (specks)."""
+        area = np.bincount(self.labels, weights=self.ends - self.starts)
+        small = area[self.labels] < pixels
+        if not small.any():
+            return
+        paint = np.zeros((occupied.shape[0], self.width + 1), dtype=np.int8)
+        paint[self.rows[small], self.starts[small]] = 1
+        paint[self.rows[small], self.ends[small]] = -1
+        speck = np.cumsum(paint, axis=1, dtype=np.int8)[:, :-1].astype(bool)
+        occupied &= ~speck
+        free |= speck
+        keep = ~small
+        self.rows, self.starts = self.rows[keep], self.starts[keep]
+        self.ends, self.labels = self.ends[keep], self.labels[keep]
+
+    def label_of(self, cells: np.ndarray) -> np.ndarray:
+        """The blob label of occupied cells given by flat image-order index."""
+        stride = np.int64(self.width + 2)
+        keys = self.rows.astype(np.int64) * stride + self.starts
+        row, column = np.divmod(cells.astype(np.int64), self.width)
+        return self.labels[np.searchsorted(keys, row * stride + column, side="right") - 1]
+
+
+def _outline(occupied: np.ndarray, blobs: _Blobs, tolerance: float
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Outline segments in lattice units (pixels, y up) and each one's blob label."""
     height, width = occupied.shape
-    flat = occupied.reshape(-1)
-    number = np.full(flat.size, -1, dtype=np.intp)
-    number[flat] = np.arange(np.count_nonzero(flat))
-    grid = number.reshape(height, width)
-    pairs = [
-        (grid[:, :-1], grid[:, 1:]),  # right
-        (grid[:-1, :], grid[1:, :]),  # down
-        (grid[:-1, :-1], grid[1:, 1:]),  # down-right
-        (grid[:-1, 1:], grid[1:, :-1]),  # down-left
-    ]
-    u, v = [], []
-    for a, b in pairs:
-        both = (a >= 0) & (b >= 0)
-        u.append(a[both])
-        v.append(b[both])
-    labels = np.full(flat.size, -1, dtype=np.intp)
-    labels[flat] = components(int(number.max()) + 1, np.concatenate(u), np.concatenate(v))
-    return labels
+    runs = boundary_runs(occupied)
+    chains = link_chains(runs, width)
+    lattice, chain = simplify(runs, chains, tolerance, (width, height))
+    if len(chain) == 0:
+        return lattice.reshape(0, 4), np.zeros(0, dtype=np.intp)
+    heads = chains.order[np.r_[True, chains.chain[1:] != chains.chain[:-1]]]
+    blob = blobs.label_of(runs.cell[heads])[chain]
+    # Degenerate loops (a speck or a thin line simplified to and fro) repeat a segment.
+    swap = (lattice[:, 0] > lattice[:, 2]) | (
+        (lattice[:, 0] == lattice[:, 2]) & (lattice[:, 1] > lattice[:, 3]))
+    canonical = np.where(swap[:, None], lattice[:, [2, 3, 0, 1]], lattice)
+    _, first = np.unique(canonical, axis=0, return_index=True)
+    first.sort()
+    return lattice[first], blob[first]
 
 
-def _edge_runs(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Maximal runs of cell edges between rows j-1 and j that separate occupied from not.
-
-    Returns (level j, first column, one past the last column) of each run.
-    """
-    padded_rows = np.pad(grid, ((1, 1), (0, 0)))
-    edges = padded_rows[1:] != padded_rows[:-1]  # (rows + 1, cols)
-    padded = np.pad(edges, ((0, 0), (1, 1))).view(np.int8)
-    steps = np.diff(padded, axis=1)  # +1 where a run starts, -1 one past where it ends
-    level, start = np.nonzero(steps == 1)
-    _, end = np.nonzero(steps == -1)  # row-major order pairs every start with its end
-    return level, start, end
-
-
-def _default_spawn(
-    path: Path, occupied: np.ndarray, free: np.ndarray, origin: tuple[float, float], res: float
-) -> Pose:
-    """The free cell nearest the image centre with SPAWN_CLEARANCE to walls and image edges."""
-    candidates = free & ~_near_occupied(occupied, SPAWN_CLEARANCE / res)
-    margin = math.ceil(SPAWN_CLEARANCE / res - 0.5)  # cells whose centre is that close to the edge
-    if margin > 0:
-        candidates[:margin] = candidates[-margin:] = False
-        candidates[:, :margin] = candidates[:, -margin:] = False
-    rows, cols = np.nonzero(candidates)
-    if rows.size == 0:
-        raise WallsimError(
-            path, f"spawn: no free cell is {SPAWN_CLEARANCE} m from every wall; add a spawn key"
-        )
+def _edge_segments(occupied: np.ndarray) -> np.ndarray:
+    """The image's edge, in lattice units, where the cells along it are not occupied (where
+    they are, the outline already runs along the edge)."""
     height, width = occupied.shape
-    nearest = np.argmin((rows - (height - 1) / 2) ** 2 + (cols - (width - 1) / 2) ** 2)
-    ox, oy = origin
-    return Pose(
-        x=ox + (cols[nearest] + 0.5) * res, y=oy + (height - rows[nearest] - 0.5) * res, theta=0.0
-    )
-
-
-def _near_occupied(occupied: np.ndarray, radius: float) -> np.ndarray:
-    """Cells whose centre is closer than ``radius`` (in cells) to some occupied cell."""
-    height, width = occupied.shape
-    near = np.zeros_like(occupied)
-    column_sums = np.pad(np.cumsum(occupied, axis=1, dtype=np.int64), ((0, 0), (1, 0)))
-    columns = np.arange(width)
-    reach = math.ceil(radius + 0.5)
-    for dy in range(-reach, reach + 1):
-        gap_y = max(
-            abs(dy) - 0.5, 0.0
-        )  # from a cell centre to the nearest point of a cell dy rows away
-        if gap_y >= radius or abs(dy) >= height:
-            continue
-        half = math.ceil(math.sqrt(radius**2 - gap_y**2) + 0.5) - 1  # widest dx still closer
-        lo, hi = np.clip(columns - half, 0, width), np.clip(columns + half + 1, 0, width)
-        band = (
-            column_sums[:, hi] - column_sums[:, lo]
-        ) > 0  # any occupied in columns c-half..c+half
-        if dy >= 0:
-            near[: height - dy] |= band[dy:]
+    pieces = []
+    for line, fixed, along_x in ((occupied[0], height, True), (occupied[-1], 0, True),
+                                 (occupied[::-1, 0], 0, False),
+                                 (occupied[::-1, -1], width, False)):
+        _, starts, ends = row_runs(~line[np.newaxis, :])
+        level = np.full(len(starts), fixed)
+        if along_x:
+            pieces.append(np.column_stack([starts, level, ends, level]))
         else:
-            near[-dy:] |= band[: height + dy]
-    return near
+            pieces.append(np.column_stack([level, starts, level, ends]))
+    return np.vstack(pieces).astype(np.float64)
+
+
+def _default_spawn(path: Path, grid: OccupancyGrid) -> Pose:
+    """See OccupancyGrid.default_spawn, with SPAWN_CLEARANCE; facing +x."""
+    found = grid.default_spawn(SPAWN_CLEARANCE)
+    if found is None:
+        raise WallsimError(
+            path, f"spawn: no free cell is {SPAWN_CLEARANCE} m from every occupied or unknown"
+            " cell and the image edge; add a spawn key"
+        )
+    return Pose(x=found[0], y=found[1], theta=0.0)

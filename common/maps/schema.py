@@ -6,6 +6,7 @@ what is wrong")``, with msgspec's messages turned into words a user can act on.
 
 from __future__ import annotations
 
+import datetime
 import math
 import re
 from pathlib import Path
@@ -13,9 +14,11 @@ from typing import Annotated, Any
 
 import msgspec
 import msgspec.inspect
+import yaml
 from msgspec import Meta, Struct
 
 from common.errors import WallsimError
+from common.maps.limits import over_limit
 
 PositiveFloat = Annotated[float, Meta(gt=0)]
 Fraction = Annotated[float, Meta(ge=0, le=1)]
@@ -50,7 +53,7 @@ class ArcSpec(Struct, forbid_unknown_fields=True):
     radius: PositiveFloat
     start: float
     end: float
-    segments: Annotated[int, Meta(ge=1, le=100_000)] | None = None  # None: every 5 degrees
+    segments: Annotated[int, Meta(ge=1)] | None = None  # None: every 5 degrees; see limits.py
 
 
 class WallSpec(Struct, forbid_unknown_fields=True):
@@ -80,6 +83,10 @@ class ImageMapSpec(Struct):  # map_server ignores unknown keys, so wallsim does 
     name: str | None = None
     spawn: PoseSpec | None = None
     start_region: RegionSpec | None = None
+    # wallsim's own keys (see maps/README.md)
+    open: bool = False  # the image's edge is not a wall for sonars
+    simplify: Annotated[float, Meta(ge=0, le=1)] = 1.0  # outline tolerance, pixels (0: off)
+    min_speck: Annotated[int, Meta(ge=0)] = 0  # drop occupied blobs of fewer pixels
 
 
 # What a field expects, in words, where msgspec would only name the type.
@@ -88,6 +95,8 @@ IMAGE_FIELD_WORDS = {
     "negate": "0 or 1",
     "occupied_thresh": "a number from 0 to 1",
     "free_thresh": "a number from 0 to 1",
+    "simplify": "a number of pixels from 0 to 1",
+    "min_speck": "a whole number of pixels, 0 or more",
 }
 
 
@@ -105,27 +114,113 @@ def read_bytes(path: Path) -> bytes:
         raise WallsimError(path, f"cannot read: {exc.strerror or exc}") from None
 
 
-def parse_yaml(path: Path, data: bytes) -> dict:
+def parse_yaml(path: Path, data: bytes, max_nodes: int) -> dict:
+    """The YAML document, refused before it is built if anchors and aliases would expand it
+    beyond ``max_nodes`` nodes (or it is an image, not YAML)."""
+    _refuse_image(path, data)
+    _count_nodes(path, data, max_nodes)
     try:
-        document = msgspec.yaml.decode(data)
-    except (msgspec.DecodeError, ValueError) as exc:
+        document = yaml.load(data, Loader=_LOADER)
+    except (yaml.YAMLError, ValueError, LookupError, AttributeError) as exc:
         where = re.sub(r'\s*in "<(unicode|byte) string>",', " at", str(exc))
         raise WallsimError(path, f"invalid YAML: {where}") from None
+    except RecursionError:
+        raise WallsimError(path, "invalid YAML: nested too deeply") from None
     if not isinstance(document, dict):
         got = "an empty file" if document is None else describe_value(document)
         raise WallsimError(path, f"expected a mapping of map fields at the top level, got {got}")
     return document
 
 
-def decode_spec(path: Path, data: bytes, document: dict, kind: type, words: dict | None = None):
+def decode_spec(path: Path, document: dict, kind: type, words: dict | None = None):
     try:
-        spec = msgspec.yaml.decode(data, type=kind)
+        spec = msgspec.convert(document, type=kind, strict=True,
+                               builtin_types=(datetime.datetime, datetime.date))
     except msgspec.ValidationError as exc:
         raise WallsimError(
             path, _describe_validation_error(str(exc), document, kind, words or {})
         ) from None
     _check_finite(path, spec)
     return spec
+
+
+# --- what the YAML may cost --------------------------------------------------------------
+
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+MAX_DEPTH = 100  # nesting levels; a map needs five or six
+
+
+def _count_nodes(path: Path, data: bytes, max_nodes: int) -> None:
+    """Walk the parser's events, counting the nodes of the document as if every alias were
+    a copy of its anchor's node, and stop at once past ``max_nodes``. Syntax errors are
+    left to the loader, which reports them with their line."""
+    sizes: dict[str, int] = {}  # anchor -> expanded node count
+    open_anchors: set[str] = set()
+    stack: list[list] = []  # open collections: [expanded count, anchor]
+    total = 0
+    try:
+        for event in yaml.parse(data, Loader=_LOADER):
+            if isinstance(event, yaml.AliasEvent):
+                if event.anchor in open_anchors:
+                    raise WallsimError(path, f"invalid YAML: the alias *{event.anchor} "
+                                       "refers to a node that contains it")
+                size = sizes.get(event.anchor)
+                if size is None:
+                    return  # undefined alias: the loader says so
+            elif isinstance(event, yaml.ScalarEvent):
+                size = 1
+                if event.anchor is not None:
+                    sizes[event.anchor] = 1
+            elif isinstance(event, yaml.CollectionStartEvent):
+                total += 1
+                if stack:
+                    stack[-1][0] += 1
+                stack.append([0, event.anchor])
+                if event.anchor is not None:
+                    open_anchors.add(event.anchor)
+                if len(stack) > MAX_DEPTH:
+                    raise WallsimError(path, f"invalid YAML: nested deeper than {MAX_DEPTH} "
+                                       "levels")
+                size = 0
+            elif isinstance(event, yaml.CollectionEndEvent):
+                inside, anchor = stack.pop()
+                if anchor is not None:
+                    sizes[anchor] = inside + 1
+                    open_anchors.discard(anchor)
+                if stack:
+                    stack[-1][0] += inside
+                continue
+            else:
+                continue
+            total += size
+            if stack:
+                stack[-1][0] += size
+            if total > max_nodes:
+                raise WallsimError(path, over_limit(
+                    "yaml_nodes", f"the YAML expands to more than {max_nodes:,} nodes"
+                    " (anchors and aliases count as copies)", max_nodes))
+    except yaml.YAMLError:
+        return
+
+
+_IMAGE_SIGNATURES = (
+    (re.compile(rb"\x89PNG\r\n\x1a\n"), "PNG"),
+    (re.compile(rb"P[1-6]\s"), "PGM/PPM"),
+    (re.compile(rb"\xff\xd8\xff"), "JPEG"),
+    (re.compile(rb"GIF8[79]a"), "GIF"),
+    (re.compile(rb"II\*\x00|MM\x00\*"), "TIFF"),
+    (re.compile(rb"RIFF....WEBP", re.DOTALL), "WebP"),
+    (re.compile(rb"BM....\x00\x00\x00\x00", re.DOTALL), "BMP"),
+)
+
+
+def _refuse_image(path: Path, data: bytes) -> None:
+    for signature, kind in _IMAGE_SIGNATURES:
+        if signature.match(data):
+            raise WallsimError(
+                path, f"this is a {kind} image, not a map: pass the map_server YAML that "
+                f"names it (image: {path.name}); maps/README.md shows one"
+            )
 
 
 def _describe_validation_error(

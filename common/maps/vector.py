@@ -8,16 +8,18 @@ from pathlib import Path
 import numpy as np
 
 from common.errors import WallsimError
+from common.maps.limits import MapLimits, over_limit
 from common.maps.schema import ArcSpec, ArenaSpec, VectorMapSpec, WallSpec
 from common.maps.world_map import WorldMap, build_world_map
 
 ARC_STEP = math.radians(5.0)  # default arc resolution: one vertex every 5 degrees
 
 
-def vector_map(path: Path, spec: VectorMapSpec) -> WorldMap:
+def vector_map(path: Path, spec: VectorMapSpec, limits: MapLimits) -> WorldMap:
     if not spec.name.strip():
         raise WallsimError(path, "name: expected a non-empty string")
     bounds = _arena_bounds(path, spec.arena)
+    _check_cost(path, spec, limits)  # before any point of an arc exists
     chains = [_arena_chain(bounds)] + [_wall_chain(path, i, w) for i, w in enumerate(spec.walls)]
     pieces = [_chain_segments(points, closed) for points, closed in chains]
     segments = np.vstack(pieces)
@@ -63,8 +65,39 @@ def _wall_chain(path: Path, index: int, wall: WallSpec) -> tuple[np.ndarray, boo
     return np.array(points, dtype=np.float64), kind == "polygon"
 
 
+def _check_cost(path: Path, spec: VectorMapSpec, limits: MapLimits) -> None:
+    total = 4  # the arena
+    for index, wall in enumerate(spec.walls):
+        pieces, what = _pieces(wall)
+        if pieces > limits.wall_segments:
+            raise WallsimError(path, over_limit(
+                "wall_segments", f"walls[{index}]{what}: {pieces:,.0f} segments",
+                limits.wall_segments))
+        total += pieces
+        if total > limits.segments:
+            raise WallsimError(path, over_limit(
+                "segments", f"walls[0..{index}]: {total:,.0f} segments", limits.segments))
+
+
+def _pieces(wall: WallSpec) -> tuple[float, str]:
+    """How many segments a wall will have (at most), and what decides it, in words."""
+    if wall.arc is not None:
+        if wall.arc.segments is not None:
+            return wall.arc.segments, ".arc.segments"
+        span = abs(wall.arc.end - wall.arc.start)
+        return _arc_count(wall.arc), f".arc: one per 5 degrees over {span:g} rad"
+    points = wall.polygon if wall.polygon is not None else wall.polyline
+    return len(points or ()), ""
+
+
+def _arc_count(arc: ArcSpec) -> float:
+    """The default piece count (it may be astronomically large, even inf)."""
+    steps = abs(arc.end - arc.start) / ARC_STEP
+    return max(1, math.ceil(steps - 1e-9)) if math.isfinite(steps) else math.inf
+
+
 def _arc_points(arc: ArcSpec) -> np.ndarray:
-    count = arc.segments or max(1, math.ceil(abs(arc.end - arc.start) / ARC_STEP - 1e-9))
+    count = arc.segments or int(_arc_count(arc))
     angles = np.linspace(arc.start, arc.end, count + 1)
     cx, cy = arc.center
     return np.column_stack([cx + arc.radius * np.cos(angles), cy + arc.radius * np.sin(angles)])

@@ -2,20 +2,26 @@
 
 A WorldMap is walls as segments (and as shapely lines), the arena's bounds, a default spawn
 pose and an optional start region; ``wall_ids`` says which segments make one wall (see
-maps/README.md, "Wall identities"). ``build_world_map`` is the one door through which both
-file formats make one, checking the spawn and start region against the bounds.
+maps/README.md, "Wall identities"). An image map also carries its occupancy grid, which
+placement consults (``start_is_free``, ``sample_free``). ``build_world_map`` is the one door
+through which both file formats make one, checking the spawn and start region against the
+bounds.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
 
 from common.errors import WallsimError
 from common.messages import Pose, Region
+
+if TYPE_CHECKING:
+    from common.maps.grid import OccupancyGrid
 
 
 @dataclass(frozen=True, eq=False)  # eq=False: an ndarray field has no usable == or hash
@@ -32,6 +38,8 @@ class WorldMap:
     # default to "wall0", "wall1", ... (see maps/README.md, "Wall identities").
     wall_ids: np.ndarray = field(default=None)  # type: ignore[assignment]
     wall_names: tuple[str, ...] = ()
+    # Image maps: where a robot may stand (free cells); None for vector maps.
+    grid: OccupancyGrid | None = None
 
     def __post_init__(self) -> None:
         count = len(self.segments)
@@ -52,6 +60,29 @@ class WorldMap:
         ids.setflags(write=False)
         object.__setattr__(self, "wall_ids", ids)
         object.__setattr__(self, "wall_names", names)
+
+    # --- placement (server/engine.py asks these) -----------------------------------------
+
+    def start_is_free(self, xy: np.ndarray, radius) -> np.ndarray:
+        """For each point (K, 2), whether a robot of ``radius`` may start there as far as
+        the map's cells go: on an image map, its disc lies on free cells, farther than
+        ``radius`` from every occupied or unknown cell; on a vector map always True (walls
+        and bounds are the engine's own check)."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if self.grid is None:
+            return np.ones(len(xy), dtype=bool)
+        return self.grid.is_free(xy, radius)
+
+    def sample_free(self, region: Region, radius: float, rng: np.random.Generator):
+        """A random start position (x, y) in ``region`` for one placement try, or None when
+        the region has no free cell a robot of ``radius`` fits on. A vector map draws
+        x then y uniformly in the region (the paper's draws); an image map draws among the
+        free cells in the region whose centre clears every occupied and unknown cell by
+        ``radius``, so a region mostly inside walls still gives starts."""
+        if self.grid is not None:
+            return self.grid.sample(region, radius, rng)
+        (x0, x1), (y0, y1) = sorted(region.x), sorted(region.y)
+        return rng.uniform(x0, x1), rng.uniform(y0, y1)
 
 
 # --- wall identities ---------------------------------------------------------------------
@@ -138,6 +169,7 @@ def build_world_map(
     region,
     extent: str,
     identities: tuple[np.ndarray, tuple[str, ...]],
+    grid: OccupancyGrid | None = None,
 ) -> WorldMap:
     """``identities``: the wall id of each segment and the walls' names (() for wall0, ...)."""
     segments = np.ascontiguousarray(segments, dtype=np.float64).reshape(-1, 4)
@@ -153,6 +185,7 @@ def build_world_map(
         source=str(path),
         wall_ids=identities[0],
         wall_names=identities[1],
+        grid=grid,
     )
 
 
