@@ -5,7 +5,10 @@ is given) and a random heading from its own seed (``--seed K``: episodes K, K+1,
 for ``--duration`` simulated seconds, and is judged from the true pose and the map's
 geometry. ``--transport inproc`` steps the engine and the controller in this process;
 ``zenoh`` runs real ``wallsim server --lockstep`` and ``wallsim robot`` processes. Both give
-the same trajectories for the same seed.
+the same trajectories for the same seed. Each episode also records how its start was found
+(``start_fallback``: the map's default pose after the random tries failed; ``start_tries``),
+the table shows it and a run whose starts fell back says so on stderr. The map is loaded
+once and handed to the worker processes.
 """
 
 from __future__ import annotations

@@ -23,7 +23,8 @@ def write_map(folder: Path, pixels: np.ndarray, *, res: float, name: str = "map"
     """Save ``pixels`` as NAME.png and NAME.yaml (map_server keys + ``extra``)."""
     Image.fromarray(pixels).save(folder / f"{name}.png")
     path = folder / f"{name}.yaml"
-    path.write_text(f"image: {name}.png\nresolution: {res}\norigin: [{origin[0]}, {origin[1]}, 0.0]\n"
+    path.write_text(f"image: {name}.png\nresolution: {res}\n"
+                    f"origin: [{origin[0]}, {origin[1]}, 0.0]\n"
                     "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n" + extra)
     return path
 
@@ -92,14 +93,14 @@ def open_field(width: int = 200, height: int = 200) -> np.ndarray:
     return pixels
 
 
-def course_d(size: int = 2000, res: float = 0.005) -> np.ndarray:
+def course_d(size: int = 2000, res: float = 0.005, line_m: float = 0.05) -> np.ndarray:
     """A course map: a square frame, an outer D and an inner D that holds the image's
     centre (so the free point nearest the centre is inside the inner D), anti-aliased
-    lines 0.05 m wide, ``size`` px square at ``res`` m/px."""
+    lines ``line_m`` wide, ``size`` px square at ``res`` m/px."""
     image, draw = _canvas(size, size, FREE)
     s = SUPER
     metres = size * res
-    line = max(1, round(0.05 / res * s))
+    line = max(1, round(line_m / res * s))
 
     def d_shape(left: float, radius: float) -> list[tuple[float, float]]:
         """A D in fractions of the map: straight side at x = left, centred on y = 0.5."""

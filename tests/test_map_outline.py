@@ -200,3 +200,23 @@ def test_the_image_edge_is_a_wall_for_rays_unless_the_map_is_open(tmp_path):
     assert sorted(on_top[:, [0, 2]].ravel().tolist()) == [5.0, 10.0]
     lengths = np.hypot(mine[:, 2] - mine[:, 0], mine[:, 3] - mine[:, 1])
     assert lengths.sum() == pytest.approx(40.0 - 5.0 - 0.05)  # the left edge's top cell too
+
+
+@pytest.mark.system
+def test_check_previews_dropping_specks(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    pixels = np.full((100, 100), FREE, dtype=np.uint8)
+    pixels[10, 10] = pixels[20, 20:22] = WALL  # specks of 1 and 2 px
+    pixels[50:53, 50] = WALL
+    path = write_map(tmp_path, pixels, res=0.05, extra="open: true\n")
+
+    def segments(*flags: str) -> int:
+        result = subprocess.run([sys.executable, "-m", "lab.cli", "map", "check", str(path),
+                                 "--json", *flags], capture_output=True, text=True, timeout=60)
+        assert result.returncode == 0, result.stderr
+        return json.loads(result.stdout)["segments"]
+
+    assert (segments(), segments("--min-speck", "2"), segments("--min-speck", "3")) == (12, 8, 4)

@@ -186,6 +186,16 @@ def test_vector_maps_draw_exactly_as_the_paper_rule_did():
             assert (got.pose.x, got.pose.y, got.pose.theta, got.fallback, got.tries) == expected
 
 
+@pytest.mark.parametrize("name", ["d", "dd"])
+def test_a_clear_region_draws_as_on_the_vector_map(name):
+    """The shipped image maps' start regions are clear: the same starts as their vector maps
+    for the same seeds (so docs/results.md compares like with like)."""
+    vector, image = load_map(f"maps/{name}.yaml"), load_map(f"maps/{name}_image.yaml")
+    for seed in range(1, 41):
+        assert World(image).spawn("r", ROBOT, seed=seed) == \
+            World(vector).spawn("r", ROBOT, seed=seed)
+
+
 def test_default_spawn_is_on_the_largest_region_not_inside_the_inner_d(tmp_path):
     """A course map at 0.005 m/px: the free point nearest the image centre is inside the
     inner D; the default spawn is on the floor around the outer D, 0.5 m from every wall."""

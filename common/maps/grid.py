@@ -87,12 +87,15 @@ class OccupancyGrid:
         """A random point on a free cell inside ``region`` (x, y in metres) whose centre is
         at least ``radius`` from every cell that is not free: a cell drawn uniformly among
         those, then a point uniformly in it (clipped to the region). None if there is no
-        such cell."""
+        such cell. Where every cell the region covers qualifies, x then y uniform in the
+        region instead: the same points, drawn as on a vector map."""
         (x0, x1), (y0, y1) = sorted(region.x), sorted(region.y)
         cells = self._cells_in(x0, x1, y0, y1, float(radius))
         if cells is None:
             return None
-        rows, cols = cells
+        rows, cols, whole = cells
+        if whole:
+            return rng.uniform(x0, x1), rng.uniform(y0, y1)
         k = int(rng.integers(len(rows)))
         ox, oy = self.origin
         res = self.resolution
@@ -131,11 +134,18 @@ class OccupancyGrid:
         window[sr0 - top : sr1 - top + 1, sc0 - left : sc1 - left + 1] = \
             ~self.free[sr0 : sr1 + 1, sc0 : sc1 + 1]
         clear = ~window & ~near_blocked(window, reach)
-        clear = clear[pad:-pad, pad:-pad]
-        rows, cols = np.nonzero(clear)
+        rows, cols = np.nonzero(clear[pad:-pad, pad:-pad])
         if rows.size == 0:
             return None
-        return rows + r0, cols + c0
+        # every cell the region touches (not only those whose centre it holds) qualifies?
+        t0, t1 = math.floor((x0 - ox) / res), math.ceil((x1 - ox) / res) - 1
+        u0, u1 = math.floor((y0 - oy) / res), math.ceil((y1 - oy) / res) - 1  # from the bottom
+        whole = (0 <= t0 and t1 < width and 0 <= u0 and u1 < height
+                 and t0 >= left and t1 <= c1 + pad and height - 1 - u1 >= top
+                 and height - 1 - u0 <= r1 + pad
+                 and bool(clear[height - 1 - u1 - top : height - u0 - top,
+                                t0 - left : t1 + 1 - left].all()))
+        return rows + r0, cols + c0, whole
 
     # --- the default spawn -------------------------------------------------------------
 

@@ -9,6 +9,7 @@ the map is ``open``. The free cells become the map's OccupancyGrid (placement).
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -89,7 +90,7 @@ def _read_image(path: Path, image: str, limits: MapLimits
     if not image_path.is_file():
         raise WallsimError(path, f"image: file not found: {image_path}")
     try:
-        with Image.open(image_path) as img:
+        with _own_size_check(), Image.open(image_path) as img:
             width, height = img.size
             if width * height > limits.pixels:
                 raise WallsimError(path, over_limit(
@@ -101,6 +102,18 @@ def _read_image(path: Path, image: str, limits: MapLimits
         raise
     except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
         raise WallsimError(path, f"image: cannot read {image_path}: {exc}") from None
+
+
+@contextlib.contextmanager
+def _own_size_check():
+    """Pillow's decompression-bomb check off while opening: the pixels limit replaces it
+    (Pillow would warn from 89 Mpx and refuse from 179 Mpx, whatever the limit says)."""
+    saved = Image.MAX_IMAGE_PIXELS
+    Image.MAX_IMAGE_PIXELS = None
+    try:
+        yield
+    finally:
+        Image.MAX_IMAGE_PIXELS = saved
 
 
 def _grey_and_alpha(path: Path, img: Image.Image) -> tuple[np.ndarray, np.ndarray | None]:
