@@ -17,6 +17,7 @@ prints three markdown tables (maps/README.md quotes them):
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -154,11 +155,14 @@ def speed_table(folder: Path, repeats: int) -> None:
     description, params = load_description(), load_params()
     mines = write_map(folder, mines_like(1000), res=0.05, name="mines_speed")
     raw = write_map(folder, mines_like(1000), res=0.05, name="mines_raw", extra="simplify: 0\n")
+    clean = write_map(folder, mines_like(1000), res=0.05, name="mines_clean",
+                      extra="min_speck: 3\n")
     print("| map | segments | simulated s per wall s (1 robot, inproc, best of "
           f"{repeats} x 120 s) |")
     print("|---|---|---|")
     for label, path in (("mines-like, simplified (default)", mines),
                         ("mines-like, `simplify: 0`", raw),
+                        ("mines-like, simplified, `min_speck: 3`", clean),
                         ("maps/dd_image.yaml", ROOT / "maps" / "dd_image.yaml"),
                         ("maps/dd.yaml", ROOT / "maps" / "dd.yaml")):
         world = load_map(path)
@@ -166,6 +170,7 @@ def speed_table(folder: Path, repeats: int) -> None:
         seconds = best(lambda: run_inproc(EpisodeSpec(0, 1, 120.0), world, description, params),
                        repeats)
         print(f"| {label} | {len(world.segments):,} | {120.0 / seconds:.0f}x |")
+    print(f"\n(load average while measuring: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
 
 
 def main() -> None:
