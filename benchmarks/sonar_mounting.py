@@ -55,7 +55,7 @@ def episode(world_map, description, params, seed: int, duration: float):
     geometry = reading = samples = 0
     for _ in range(int(duration * 10)):
         result = world.step(0.1)
-        for r in result.readings:
+        for r in world.sonar_readings(result.readings):
             latest[r.sensor.name] = r.range
         command = controller.step(result.sim_time, dict(latest))
         world.command("r", command.linear, command.angular)

@@ -174,6 +174,7 @@ class Collision(Struct):
     x: float
     y: float
     count: int
+    hit: str | None = None  # "wall", or the id of the robot bumped into (None: older servers)
 
 
 class Clock(Struct):

@@ -79,10 +79,12 @@ def run_inproc(spec: EpisodeSpec, world_map, description: RobotDescription, para
         x, y, _ = world.poses()[0]  # a sample per sensor tick, as the lockstep odometry
         record.t.append(result.sim_time)
         record.xy.append((float(x), float(y)))
-        if not result.readings:
+        readings = result.readings  # all this one robot's
+        if not len(readings):
             continue  # every sonar silent: the robot client has nothing to answer
-        command = pilot.step(result.sim_time, ((r.sensor.name, r.stamp, r.range)
-                                               for r in result.readings))
+        names = map(world.sensor_name, readings.sensor.tolist())
+        command = pilot.step(result.sim_time, zip(names, readings.stamp.tolist(),
+                                                  readings.range.tolist()))
         world.command(EPISODE_ROBOT, command.linear, command.angular)
     record.found_wall_at = pilot.state.wall_found_at
     record.tracking_losses = pilot.state.tracking_losses

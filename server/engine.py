@@ -1,19 +1,30 @@
 """The world engine: robots' bodies, kinematics, collisions and sonars. No Zenoh here.
 
-State is kept as arrays (one row per robot, one per sensor, one per ray) so that a batch of
-ticks is a few calls to the compiled loops of ``server/kernels.py`` whatever the robot
-count. The stepping contract (as Gymnasium's ``reset``/``step``, for many robots at once):
+State is kept as arrays (one row per robot, one per sensor, one per distinct sonar cone)
+so that a batch of ticks is a few calls to the compiled loops of ``server/kernels.py``
+whatever the robot count. Walls are in a uniform grid (``server.geometry.SegmentGrid``) and
+so are robot bodies, so a ray or a collision check costs what is near it. The stepping
+contract (as Gymnasium's ``reset``/``step``, for many robots at once):
 
     world.reset(seed)                    time 0, fresh generators, no robots
     world.spawn(id, description, ...)    bodies; ``command(id, v, w)`` at any time
     world.step(dt) -> StepResult         whole physics ticks (50 Hz by default): the sonar
-                                         readings that fell due and the collision events
+                                         readings that fell due (arrays, ``Readings``) and
+                                         the collision events
     world.step_to_next_reading()         the same, up to the next tick a sensor reads at
 
 The engine-controller loop is the last call, the readings handed to each robot's
 controller (robot/pilot.py) and its command applied before time moves on: the in-process
 episode runner, the lockstep server and a robot client differ only in transport.
 Everything random comes from seeded generators, so a run is deterministic for its seeds.
+
+Rows: robot ``row`` r is ``robot_ids[r]``. Spawning appends a row; removing one moves the
+last row into the gap (so ``robot_ids`` is in spawn order until a removal), as do sensor
+rows. Row numbers in a StepResult are valid until the next spawn or removal.
+
+With ``robots_interact`` (the default) robots see and block each other: sonar rays hit
+other bodies, and touching another body is a collision for both. With one robot, or with
+``robots_interact=False`` (STDR's behaviour), each robot is alone with the walls.
 """
 
 from __future__ import annotations
@@ -25,14 +36,18 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from common.messages import Pose, Region, RobotDescription, SensorDescription
-from server.faults import Fault
 from server import kernels
-from server.geometry import point_segment_distance
+from server.faults import Fault
+from server.geometry import SegmentGrid
 
 if TYPE_CHECKING:
     from common.maps import WorldMap
 
 PLACEMENT_TRIES = 50  # the paper's rule: 50 random tries, then the map's default pose
+MAX_RAYS = 1024       # rays in one sonar cone
+MAX_BATCH = 1_000_000  # ticks in one batch (a step of more ticks takes several)
+ROBOT_CELL = 1.0      # m: the robot grid's cell
+MAX_ROBOT_CELLS = 1 << 20
 _EPS = 1e-9
 
 
@@ -42,11 +57,46 @@ class PlacementError(ValueError):
 
 @dataclass(frozen=True)
 class SonarReading:
+    """One reading as an object (``World.sonar_readings``; the engine itself uses arrays)."""
+
     robot_id: str
     sensor: SensorDescription
     seq: int
     stamp: float
     range: float  # REP-117: +inf no return, -inf closer than min_range
+
+
+@dataclass(frozen=True, eq=False)
+class Readings:
+    """Sonar readings as arrays, one entry per reading, in the order the engine made them.
+
+    ``robot``: robot rows (``World.robot_id(row)``); ``sensor``: sensor rows
+    (``World.sensor(i)``, ``World.sensor_name(i)``); both valid until the next spawn or
+    removal. ``range`` follows REP-117: +inf no return, -inf closer than min_range.
+    """
+
+    robot: np.ndarray   # int64
+    sensor: np.ndarray  # int64
+    seq: np.ndarray     # int64
+    stamp: np.ndarray   # float64, simulated s
+    range: np.ndarray   # float64, m
+
+    def __len__(self) -> int:
+        return len(self.sensor)
+
+    @classmethod
+    def empty(cls) -> Readings:
+        none = np.zeros(0, np.int64)
+        return cls(none, none, none, np.zeros(0), np.zeros(0))
+
+    @classmethod
+    def join(cls, parts: list[Readings]) -> Readings:
+        if not parts:
+            return cls.empty()
+        if len(parts) == 1:
+            return parts[0]
+        return cls(*(np.concatenate([getattr(p, name) for p in parts])
+                     for name in ("robot", "sensor", "seq", "stamp", "range")))
 
 
 @dataclass(frozen=True)
@@ -56,12 +106,13 @@ class CollisionEvent:
     x: float
     y: float
     count: int
+    hit: str = "wall"  # "wall" (a wall or the arena's edge) or the other robot's id
 
 
 @dataclass
 class StepResult:
     sim_time: float
-    readings: list[SonarReading] = field(default_factory=list)
+    readings: Readings = field(default_factory=Readings.empty)
     collisions: list[CollisionEvent] = field(default_factory=list)
 
 
@@ -87,27 +138,242 @@ def integrate_arc(x, y, theta, linear, angular, dt):
     return _arc(x, y, theta, linear, angular, dt)
 
 
+def ray_count(sensor: SensorDescription) -> int:
+    """Rays across a sonar cone: ``rays``, or one per degree of cone (STDR), at least 2."""
+    if sensor.rays:
+        return max(2, int(sensor.rays))
+    return max(2, int(math.ceil(math.degrees(sensor.field_of_view))) + 1)
+
+
 def ray_offsets(sensor: SensorDescription) -> np.ndarray:
     """Angles of the rays across a sonar cone, edges included (STDR: one per degree)."""
-    count = sensor.rays or max(2, int(math.ceil(math.degrees(sensor.field_of_view))) + 1)
     half = sensor.field_of_view / 2
-    return np.linspace(-half, half, max(2, count))
+    return np.linspace(-half, half, ray_count(sensor))
+
+
+def _finite(*values) -> bool:
+    try:
+        return all(math.isfinite(v) for v in values)
+    except TypeError:
+        return False
+
+
+@dataclass(frozen=True)
+class _Body:
+    """A robot description checked and turned into the numbers the tables hold."""
+
+    radius: float
+    limits: tuple[float, float]
+    noisy: bool
+    mounts: np.ndarray   # (k, 3)
+    ranges: np.ndarray   # (k, 2) min, max
+    noise: np.ndarray    # (k,)
+    periods: np.ndarray  # (k,)
+    cones: list          # (field_of_view, rays) per sensor
+
+
+def check_body(description: RobotDescription) -> _Body:
+    """Every number the engine uses, finite and meaningful; ValueError naming the field."""
+    if not (_finite(description.radius) and description.radius > 0):
+        raise ValueError(f"radius: expected a positive finite number, got {description.radius!r}")
+    limits = description.limits
+    for name in ("linear", "angular"):
+        value = getattr(limits, name)
+        if not (_finite(value) and value > 0):
+            raise ValueError(f"limits.{name}: expected a positive finite number, got {value!r}")
+    noise = description.noise
+    for name in ("linear", "angular"):
+        value = getattr(noise, name)
+        if not (_finite(value) and value >= 0):
+            raise ValueError(f"noise.{name}: expected a finite number >= 0, got {value!r}")
+    seen: set[str] = set()
+    cones = []
+    for i, s in enumerate(description.sensors):
+        where = f"sensors[{i}]"
+        if s.name in seen:
+            raise ValueError(f"{where}.name: duplicate sensor name {s.name!r}")
+        seen.add(s.name)
+        if not _finite(s.pose.x, s.pose.y, s.pose.theta):
+            raise ValueError(f"{where}.pose: values must be finite numbers")
+        if not (_finite(s.field_of_view) and 0 < s.field_of_view <= 2 * math.pi + 1e-9):
+            raise ValueError(f"{where}.field_of_view: expected (0, 2 pi] rad, got "
+                             f"{s.field_of_view!r}")
+        if not (_finite(s.min_range, s.max_range) and 0 <= s.min_range < s.max_range):
+            raise ValueError(f"{where}: expected finite 0 <= min_range < max_range, got "
+                             f"{s.min_range!r}, {s.max_range!r}")
+        if not (_finite(s.rate) and s.rate > 0 and math.isfinite(1.0 / s.rate)):
+            raise ValueError(f"{where}.rate: expected a positive rate with a finite period, "
+                             f"got {s.rate!r}")
+        if not (_finite(s.noise_std) and s.noise_std >= 0):
+            raise ValueError(f"{where}.noise_std: expected a finite number >= 0, got "
+                             f"{s.noise_std!r}")
+        if not (isinstance(s.rays, int) and 0 <= s.rays <= MAX_RAYS
+                and ray_count(s) <= MAX_RAYS):
+            raise ValueError(f"{where}: at most {MAX_RAYS} rays a cone (rays {s.rays!r}, "
+                             f"field_of_view {s.field_of_view!r})")
+        cones.append((float(s.field_of_view), int(s.rays)))
+    sensors = description.sensors
+    return _Body(
+        radius=float(description.radius),
+        limits=(float(limits.linear), float(limits.angular)),
+        noisy=bool(noise.linear or noise.angular),
+        mounts=np.array([[s.pose.x, s.pose.y, s.pose.theta] for s in sensors],
+                        float).reshape(-1, 3),
+        ranges=np.array([[s.min_range, s.max_range] for s in sensors], float).reshape(-1, 2),
+        noise=np.array([s.noise_std for s in sensors], float),
+        periods=np.array([1.0 / s.rate for s in sensors], float),
+        cones=cones)
+
+
+class _Cones:
+    """The ray angles of each distinct sonar cone, shared by the sensors that have it
+    (counted), in one flat array; compacted when most of it is no longer used."""
+
+    def __init__(self):
+        self.angles = np.zeros(64)
+        self.used = 0            # entries of ``angles`` in use (live or dead)
+        self.live = 0            # entries belonging to live cones
+        self.ids: dict[tuple, int] = {}  # cone -> id
+        self.start: list[int] = []
+        self.count: list[int] = []
+        self.refs: list[int] = []
+        self.keys: list[tuple | None] = []
+
+    def acquire(self, cones: list[tuple]) -> list[int]:
+        """The ids of these cones, made if new (all or nothing)."""
+        fresh = [cone for cone in dict.fromkeys(cones) if cone not in self.ids]
+        offsets = [np.linspace(-fov / 2, fov / 2,
+                               ray_count(SensorDescription("", Pose(0, 0), fov, rays=rays)))
+                   for fov, rays in fresh]
+        need = self.used + sum(len(o) for o in offsets)
+        angles = self.angles
+        if need > len(angles):
+            angles = np.zeros(max(need, 2 * len(angles)))
+            angles[:self.used] = self.angles[:self.used]
+        used = self.used
+        starts = []
+        for o in offsets:
+            angles[used:used + len(o)] = o
+            starts.append(used)
+            used += len(o)
+        # nothing above can fail half-way in a way that is seen; now commit
+        self.angles, self.used = angles, used
+        for cone, first, o in zip(fresh, starts, offsets):
+            self.ids[cone] = len(self.start)
+            self.start.append(first)
+            self.count.append(len(o))
+            self.refs.append(0)
+            self.keys.append(cone)
+            self.live += len(o)
+        ids = [self.ids[cone] for cone in cones]
+        for i in ids:
+            self.refs[i] += 1
+        return ids
+
+    def mark(self, cones: list[tuple]):
+        """What ``restore`` needs to undo an ``acquire`` of these cones."""
+        known = {self.ids[cone]: self.refs[self.ids[cone]] for cone in cones if cone in self.ids}
+        return len(self.start), self.used, self.live, self.angles, known
+
+    def restore(self, mark) -> None:
+        length, self.used, self.live, self.angles, refs = mark
+        for key in self.keys[length:]:
+            if key is not None and self.ids.get(key, -1) >= length:
+                del self.ids[key]
+        for table in (self.start, self.count, self.refs, self.keys):
+            del table[length:]
+        for i, count in refs.items():
+            self.refs[i] = count
+
+    def release(self, ids: list[int]) -> None:
+        for i in ids:
+            self.refs[i] -= 1
+            if self.refs[i] == 0:
+                del self.ids[self.keys[i]]
+                self.keys[i] = None
+                self.live -= self.count[i]
+
+    def compact(self) -> bool:
+        """Drop unused cones' angles if they are most of the table; True if anything moved."""
+        if self.used - self.live <= max(self.live, 4096):
+            return False
+        angles = np.zeros(max(64, 2 * self.live))
+        used = 0
+        for i, key in enumerate(self.keys):
+            if key is None:
+                continue
+            n = self.count[i]
+            angles[used:used + n] = self.angles[self.start[i]:self.start[i] + n]
+            self.start[i] = used
+            used += n
+        self.angles, self.used = angles, used
+        return True
+
+    def snapshot(self) -> tuple:
+        return (self.angles[:self.used].copy(), dict(self.ids), list(self.start),
+                list(self.count), list(self.refs), list(self.keys), self.live)
+
+
+# The per-row tables: name -> (shape after the row axis, dtype).
+_ROBOT_TABLES = {
+    "_pose": ((3,), np.float64), "_cmd": ((2,), np.float64), "_vel": ((2,), np.float64),
+    "_applied": ((2,), np.float64),   # the velocity being integrated (cmd, or noisy cmd)
+    "_anchor": ((3,), np.float64),    # the pose where the applied velocity began...
+    "_anchor_tick": ((), np.int64),   # ...and its tick
+    "_cmd_time": ((), np.float64), "_blocked": ((), np.bool_), "_collisions": ((), np.int64),
+    "_distance": ((), np.float64),
+    "_clearance": ((), np.float64),   # lower bound of free travel before any wall
+    "_noisy": ((), np.bool_), "_spawn_time": ((), np.float64), "_radius": ((), np.float64),
+    "_limits": ((2,), np.float64),
+    "_serial": ((), np.int64),        # a number never reused, for contacts
+    "_touch": ((), np.int64),         # serial of the robot last bumped (until moving free)
+    "_rnext": ((), np.int64), "_rprev": ((), np.int64), "_rcell": ((), np.int64),  # grid
+    "_active": ((), np.int64), "_cand": ((3,), np.float64),  # kernels' scratch
+}
+_EVENT_TABLES = {"_ev_row": np.int64, "_ev_tick": np.int64, "_ev_hit": np.int64,
+                 "_ev_x": np.float64, "_ev_y": np.float64}  # two per robot row
+_SENSOR_TABLES = {
+    "_s_robot": ((), np.int64), "_s_mount": ((3,), np.float64), "_s_min": ((), np.float64),
+    "_s_max": ((), np.float64), "_s_noise": ((), np.float64), "_s_period": ((), np.float64),
+    "_s_silent_at": ((), np.float64), "_s_next": ((), np.float64), "_s_seq": ((), np.int64),
+    "_s_cone": ((), np.int64), "_s_rstart": ((), np.int64), "_s_rcount": ((), np.int64),
+}
+
+
+def _grown(array: np.ndarray, capacity: int) -> np.ndarray:
+    bigger = np.zeros((capacity,) + array.shape[1:], array.dtype)
+    bigger[:len(array)] = array
+    return bigger
 
 
 class World:
     """Every robot's body in one map; call ``step(dt)`` to advance simulated time."""
 
     def __init__(self, world_map: WorldMap, *, physics_rate: float = 50.0, seed: int = 0,
-                 cmd_timeout: float | None = 0.5, faults: list[Fault] | tuple = ()):
-        if physics_rate <= 0:
-            raise ValueError("physics_rate must be positive")
+                 cmd_timeout: float | None = 0.5, faults: list[Fault] | tuple = (),
+                 robots_interact: bool = True, cell_size: float | None = None):
+        if not (_finite(physics_rate) and physics_rate > 0 and math.isfinite(1 / physics_rate)):
+            raise ValueError("physics_rate must be a positive finite number")
+        if cmd_timeout is not None and not (_finite(cmd_timeout) and cmd_timeout >= 0):
+            raise ValueError("cmd_timeout must be a finite number >= 0, or None")
         self.map = world_map
         self.tick_dt = 1.0 / physics_rate
         self.cmd_timeout = cmd_timeout
         self.seed = seed
         self.faults = list(faults)
-        self._segments = np.ascontiguousarray(world_map.segments, dtype=float).reshape(-1, 4)
+        self.robots_interact = bool(robots_interact)
         self._bounds = np.array(world_map.bounds, dtype=float)
+        if not np.isfinite(self._bounds).all():
+            raise ValueError("the map's bounds must be finite")
+        self._walls = SegmentGrid(world_map.segments, world_map.bounds, cell_size)
+        self._wall_arrays = self._walls.arrays
+        self._horizon = self._walls.cell  # how far ahead a wall check looks
+        xmin, ymin, xmax, ymax = world_map.bounds
+        cell = ROBOT_CELL
+        while math.ceil((xmax - xmin) / cell) * math.ceil((ymax - ymin) / cell) > MAX_ROBOT_CELLS:
+            cell *= 2
+        nx, ny = max(1, math.ceil((xmax - xmin) / cell)), max(1, math.ceil((ymax - ymin) / cell))
+        self._rgrid = np.array([xmin, ymin, cell, nx, ny], dtype=float)
         self.reset(seed)
 
     def reset(self, seed: int | None = None) -> None:
@@ -118,25 +384,28 @@ class World:
         self._rng = np.random.default_rng(self.seed)
         self._ticks = 0
         self._pending = 0.0  # dt not yet worth a whole tick
+        self._n = 0          # robot rows in use
+        self._ns = 0         # sensor rows in use
+        self._next_serial = 0
         self._ids: list[str] = []
         self._index: dict[str, int] = {}
         self._descriptions: list[RobotDescription] = []
-        self._noise_rngs: list[np.random.Generator] = []
-        # one row per robot
-        self._pose = np.zeros((0, 3))
-        self._cmd = np.zeros((0, 2))
-        self._vel = np.zeros((0, 2))
-        self._cmd_time = np.zeros(0)
-        self._blocked = np.zeros(0, bool)
-        self._collisions = np.zeros(0, int)
-        self._distance = np.zeros(0)
-        self._applied = np.zeros((0, 2))     # the velocity being integrated (cmd, or noisy cmd)
-        self._anchor = np.zeros((0, 3))      # the pose where the applied velocity began...
-        self._anchor_tick = np.zeros(0, np.int64)  # ...and its tick
-        self._clearance = np.zeros(0)        # lower bound of free travel before any wall
-        self._noisy = np.zeros(0, bool)
-        self._spawn_time = np.zeros(0)
-        self._rebuild_sensor_tables()
+        self._seeds: list[int] = []
+        self._r_sensors: list[list[int]] = []  # each robot's sensor rows
+        self._s_desc: list[SensorDescription] = []
+        self._s_owner_index: list[int] = []    # the sensor's place in its description
+        self._noise_rngs: dict[str, np.random.Generator] = {}  # made when first needed
+        self._n_noisy = 0
+        self._r_max = 0.0
+        self._cones = _Cones()
+        capacity = 16
+        for name, (shape, dtype) in _ROBOT_TABLES.items():
+            setattr(self, name, np.zeros((capacity,) + shape, dtype))
+        for name, dtype in _EVENT_TABLES.items():
+            setattr(self, name, np.zeros(2 * capacity, dtype))
+        for name, (shape, dtype) in _SENSOR_TABLES.items():
+            setattr(self, name, np.zeros((capacity,) + shape, dtype))
+        self._rhead = np.full(int(self._rgrid[3] * self._rgrid[4]), -1, np.int64)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -145,13 +414,31 @@ class World:
 
     @property
     def robot_ids(self) -> list[str]:
+        """Ids in row order: spawn order until a removal moves the last row into the gap."""
         return list(self._ids)
 
     def __contains__(self, robot_id: str) -> bool:
         return robot_id in self._index
 
     def __len__(self) -> int:
-        return len(self._ids)
+        return self._n
+
+    def row(self, robot_id: str) -> int:
+        return self._row(robot_id)
+
+    def robot_id(self, row: int) -> str:
+        return self._ids[row]
+
+    def sensor(self, i: int) -> SensorDescription:
+        """The description of sensor row ``i`` (as in ``Readings.sensor``)."""
+        return self._s_desc[i]
+
+    def sensor_name(self, i: int) -> str:
+        return self._s_desc[i].name
+
+    def sensor_index(self, i: int) -> int:
+        """Sensor row ``i``'s place in its robot's description (``sensors[k]``)."""
+        return self._s_owner_index[i]
 
     def description(self, robot_id: str) -> RobotDescription:
         return self._descriptions[self._row(robot_id)]
@@ -172,21 +459,67 @@ class World:
 
     def poses(self) -> np.ndarray:
         """(N, 3) array of x, y, theta, rows in ``robot_ids`` order (a copy)."""
-        return self._pose.copy()
+        return self._pose[:self._n].copy()
+
+    def velocities(self) -> np.ndarray:
+        """(N, 2) array of the applied linear and angular velocities, by row (a copy)."""
+        return self._vel[:self._n].copy()
 
     def is_free(self, x: float, y: float, radius: float) -> bool:
-        return bool(self._free(np.array([[x, y]]), np.array([radius]))[0])
+        """Whether a disc there touches no wall, stays in the arena and (robots
+        interacting) touches no robot."""
+        return self._free_at(x, y, radius, -1) < -1
+
+    def sonar_readings(self, readings: Readings) -> list[SonarReading]:
+        """The readings as objects (for tools and tests; slow for many)."""
+        return [SonarReading(self._ids[row], self._s_desc[s], seq, stamp, value)
+                for row, s, seq, stamp, value in zip(
+                    readings.robot.tolist(), readings.sensor.tolist(), readings.seq.tolist(),
+                    readings.stamp.tolist(), readings.range.tolist())]
 
     # ------------------------------------------------------------------ robots
+    def spawn(self, robot_id: str, description: RobotDescription, *, pose: Pose | None = None,
+              region: Region | None = None, seed: int | None = None) -> Placement:
+        """Add a robot at ``pose`` (must be free) or by the placement rule. All or nothing:
+        a refused spawn (ValueError, PlacementError) leaves the world as it was."""
+        if robot_id in self._index:
+            raise PlacementError(f"duplicate robot id {robot_id!r}")
+        body = check_body(description)
+        state = self._rng.bit_generator.state
+        try:
+            seed = int(self._rng.integers(2**63)) if seed is None else seed
+            placement = self._placement(body.radius, pose, region, seed)
+            self._add_body(robot_id, description, body, placement.pose, seed)
+        except BaseException:
+            self._rng.bit_generator.state = state
+            raise
+        return placement
+
+    def _placement(self, radius: float, pose: Pose | None, region: Region | None,
+                   seed: int) -> Placement:
+        try:
+            rng = np.random.default_rng(seed)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"seed: {exc}") from None
+        if pose is not None:
+            self._check_free(pose, radius, -1)
+            return Placement(Pose(float(pose.x), float(pose.y), float(wrap_angle(pose.theta))),
+                             False, 0)
+        return self._place(radius, region, rng)
+
     def _place(self, radius: float, region: Region | None, rng: np.random.Generator) -> Placement:
         """The paper's rule: random pose in the region, 50 tries, then the default pose.
 
         The heading is random in every case; without a region the map's default start
-        region is used, and without either the default spawn position.
+        region is used, and without either the default spawn position. With robots
+        interacting, a default pose that another robot covers is refused.
         """
         region = region or self.map.start_region
         if region is not None:
             (x0, x1), (y0, y1) = sorted(region.x), sorted(region.y)
+            if not (_finite(x0, x1, y0, y1) and _finite(x1 - x0, y1 - y0)):
+                raise PlacementError("region: limits must be finite numbers no further apart "
+                                     "than the largest float")
             for tries in range(1, PLACEMENT_TRIES + 1):
                 x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
                 theta = rng.uniform(-math.pi, math.pi)
@@ -196,63 +529,189 @@ class World:
             tries = 0
         spawn = self.map.spawn
         theta = float(rng.uniform(-math.pi, math.pi))
+        if self.robots_interact and self._n:
+            other = kernels.overlapping_robot(-1, spawn.x, spawn.y, radius, 0.0, self._pose,
+                                              self._radius, self._r_max, self._rgrid,
+                                              self._rhead, self._rnext)
+            if other >= 0:
+                raise PlacementError(f"no free pose after {tries} tries, and robot "
+                                     f"{self._ids[other]!r} is at the map's spawn pose")
         return Placement(Pose(spawn.x, spawn.y, theta), region is not None, tries)
 
-    def spawn(self, robot_id: str, description: RobotDescription, *, pose: Pose | None = None,
-              region: Region | None = None, seed: int | None = None) -> Placement:
-        """Add a robot at ``pose`` (must be free) or by the placement rule."""
-        if robot_id in self._index:
-            raise PlacementError(f"duplicate robot id {robot_id!r}")
-        seed = int(self._rng.integers(2**63)) if seed is None else seed
-        rng = np.random.default_rng(seed)
-        if pose is not None:
-            self._check_free(pose, description.radius)
-            placement = Placement(Pose(pose.x, pose.y, float(wrap_angle(pose.theta))), False, 0)
-        else:
-            placement = self._place(description.radius, region, rng)
+    def _add_body(self, robot_id: str, description: RobotDescription, body: _Body, pose: Pose,
+                  seed: int) -> None:
+        """Build the body in the tables, all or nothing: each step can be undone, and the
+        rows are written beyond the live ones until the last step makes them live."""
+        row, first, k = self._n, self._ns, len(description.sensors)
+        counters = (self._n, self._ns, self._next_serial, self._n_noisy, self._r_max)
+        cell = kernels.robot_cell(pose.x, pose.y, self._rgrid)
+        mark = self._cones.mark(body.cones)
+        undo = [lambda: self._cones.restore(mark)]
+        try:
+            self._reserve(row + 1, first + k)
+            cones = self._acquire_cones(body.cones)
+            self._write_body(row, first, body, pose, cones)
+            undo.append(lambda: self._unlink_new(row, cell))
+            self._link_new(row, cell)
+            undo.append(lambda: self._unregister(robot_id, row, first, counters))
+            self._register(robot_id, description, body, seed, row, first, k)
+        except BaseException:
+            for step in reversed(undo):
+                step()
+            raise
+
+    def _reserve(self, robots: int, sensors: int) -> None:
+        """Room for this many robot and sensor rows (capacity doubles)."""
+        if robots > len(self._pose):
+            capacity = max(robots, 2 * len(self._pose))
+            grown = {name: _grown(getattr(self, name), capacity) for name in _ROBOT_TABLES}
+            grown.update({name: _grown(getattr(self, name), 2 * capacity)
+                          for name in _EVENT_TABLES})
+            for name, array in grown.items():
+                setattr(self, name, array)
+        if sensors > len(self._s_robot):
+            capacity = max(sensors, 2 * len(self._s_robot))
+            grown = {name: _grown(getattr(self, name), capacity) for name in _SENSOR_TABLES}
+            for name, array in grown.items():
+                setattr(self, name, array)
+
+    def _acquire_cones(self, cones: list[tuple]) -> list[int]:
+        return self._cones.acquire(cones)
+
+    def _write_body(self, row: int, first: int, body: _Body, pose: Pose,
+                    cones: list[int]) -> None:
+        """The new rows (not live yet)."""
+        now = self.sim_time
+        x, y, theta = pose.x, pose.y, pose.theta
+        self._pose[row] = self._anchor[row] = (x, y, theta)
+        self._cmd[row] = self._vel[row] = self._applied[row] = 0.0
+        self._anchor_tick[row] = self._ticks
+        self._cmd_time[row] = self._spawn_time[row] = now
+        self._blocked[row] = False
+        self._collisions[row] = 0
+        self._distance[row] = 0.0
+        self._noisy[row] = body.noisy
+        self._radius[row] = body.radius
+        self._limits[row] = body.limits
+        self._serial[row] = self._next_serial
+        self._touch[row] = -1
+        self._clearance[row] = self._clearance_at(x, y, body.radius)
+        end = first + len(cones)
+        self._s_robot[first:end] = row
+        self._s_mount[first:end] = body.mounts
+        self._s_min[first:end] = body.ranges[:, 0]
+        self._s_max[first:end] = body.ranges[:, 1]
+        self._s_noise[first:end] = body.noise
+        self._s_period[first:end] = body.periods
+        self._s_next[first:end] = now + self.tick_dt  # a new sensor reads on the next tick
+        self._s_seq[first:end] = 0
+        self._s_cone[first:end] = cones
+        self._s_rstart[first:end] = [self._cones.start[c] for c in cones]
+        self._s_rcount[first:end] = [self._cones.count[c] for c in cones]
+
+    def _link_new(self, row: int, cell: int) -> None:
+        if self.robots_interact:
+            kernels.link(row, cell, self._rhead, self._rnext, self._rprev, self._rcell)
+
+    def _unlink_new(self, row: int, cell: int) -> None:
+        """Undo ``_link_new`` if it happened (the new row is first in its cell)."""
+        if self.robots_interact and self._rhead[cell] == row:
+            after = self._rnext[row]
+            self._rhead[cell] = after
+            if after >= 0:
+                self._rprev[after] = -1
+
+    def _register(self, robot_id: str, description: RobotDescription, body: _Body, seed: int,
+                  row: int, first: int, k: int) -> None:
+        """Make the new rows live."""
         self._ids.append(robot_id)
-        self._index[robot_id] = len(self._ids) - 1
         self._descriptions.append(description)
-        self._noise_rngs.append(np.random.default_rng([seed, 1]))
-        p = placement.pose
-        self._pose = np.vstack([self._pose, [p.x, p.y, p.theta]])
-        self._cmd = np.vstack([self._cmd, [0.0, 0.0]])
-        self._vel = np.vstack([self._vel, [0.0, 0.0]])
-        self._cmd_time = np.append(self._cmd_time, self.sim_time)
-        self._blocked = np.append(self._blocked, False)
-        self._collisions = np.append(self._collisions, 0)
-        self._distance = np.append(self._distance, 0.0)
-        self._applied = np.vstack([self._applied, [0.0, 0.0]])
-        self._anchor = np.vstack([self._anchor, [p.x, p.y, p.theta]])
-        self._anchor_tick = np.append(self._anchor_tick, self._ticks).astype(np.int64)
-        self._clearance = np.append(self._clearance, self._clearance_at(
-            np.array([[p.x, p.y]]), np.array([description.radius]))[0])
-        self._noisy = np.append(self._noisy, bool(description.noise.linear
-                                                  or description.noise.angular))
-        self._spawn_time = np.append(self._spawn_time, self.sim_time)
-        self._rebuild_sensor_tables()
-        return placement
+        self._seeds.append(seed)
+        self._r_sensors.append(list(range(first, first + k)))
+        self._s_desc.extend(description.sensors)
+        self._s_owner_index.extend(range(k))
+        for s, sensor in enumerate(description.sensors):
+            self._s_silent_at[first + s] = self._silent_at(robot_id, sensor.name, self.sim_time)
+        self._index[robot_id] = row
+        self._n, self._ns = row + 1, first + k
+        self._next_serial += 1
+        self._n_noisy += body.noisy
+        self._r_max = max(self._r_max, body.radius)
+
+    def _unregister(self, robot_id: str, row: int, first: int, counters: tuple) -> None:
+        """Undo ``_register``, whatever part of it happened."""
+        if self._index.get(robot_id) == row:
+            del self._index[robot_id]
+        for table, length in ((self._ids, row), (self._descriptions, row), (self._seeds, row),
+                              (self._r_sensors, row), (self._s_desc, first),
+                              (self._s_owner_index, first)):
+            del table[length:]
+        self._n, self._ns, self._next_serial, self._n_noisy, self._r_max = counters
 
     def remove(self, robot_id: str) -> None:
+        """Delete a body. The last robot row moves into its row (and the last sensor rows
+        into its sensors' rows): O(1) whatever the robot count."""
         row = self._row(robot_id)
-        keep = np.arange(len(self._ids)) != row
-        del self._ids[row], self._descriptions[row], self._noise_rngs[row]
-        self._index = {rid: i for i, rid in enumerate(self._ids)}
-        for name in ("_pose", "_cmd", "_vel", "_cmd_time", "_blocked", "_collisions", "_distance",
-                     "_applied", "_anchor", "_anchor_tick", "_clearance", "_noisy",
-                     "_spawn_time"):
-            setattr(self, name, getattr(self, name)[keep])
-        self._rebuild_sensor_tables()
+        for s in sorted(self._r_sensors[row], reverse=True):
+            self._remove_sensor(s)
+        last = self._n - 1
+        if self.robots_interact:
+            kernels.unlink(row, self._rhead, self._rnext, self._rprev, self._rcell)
+        radius = self._radius[row]
+        self._n_noisy -= bool(self._noisy[row])
+        if row != last:
+            if self.robots_interact:
+                kernels.unlink(last, self._rhead, self._rnext, self._rprev, self._rcell)
+            for name in _ROBOT_TABLES:
+                table = getattr(self, name)
+                table[row] = table[last]
+            if self.robots_interact:
+                kernels.link(row, int(self._rcell[last]), self._rhead, self._rnext, self._rprev,
+                             self._rcell)
+            moved = self._ids[last]
+            self._ids[row], self._descriptions[row] = moved, self._descriptions[last]
+            self._seeds[row], self._r_sensors[row] = self._seeds[last], self._r_sensors[last]
+            self._index[moved] = row
+            self._s_robot[self._r_sensors[row]] = row
+        for table in (self._ids, self._descriptions, self._seeds, self._r_sensors):
+            table.pop()
+        del self._index[robot_id]
+        self._noise_rngs.pop(robot_id, None)
+        self._n = last
+        if radius >= self._r_max:
+            self._r_max = float(self._radius[:last].max(initial=0.0))
+        if self._cones.compact():
+            cones = self._s_cone[:self._ns]
+            self._s_rstart[:self._ns] = np.array(self._cones.start, np.int64)[cones]
+
+    def _remove_sensor(self, s: int) -> None:
+        last = self._ns - 1
+        self._cones.release([int(self._s_cone[s])])
+        if s != last:
+            for name in _SENSOR_TABLES:
+                table = getattr(self, name)
+                table[s] = table[last]
+            self._s_desc[s] = self._s_desc[last]
+            self._s_owner_index[s] = self._s_owner_index[last]
+            owned = self._r_sensors[int(self._s_robot[s])]
+            owned[owned.index(last)] = s
+        self._s_desc.pop()
+        self._s_owner_index.pop()
+        self._ns = last
 
     def move(self, robot_id: str, pose: Pose) -> None:
         """Teleport a robot (STDR's "replace"); refused if the footprint would collide."""
         row = self._row(robot_id)
-        self._check_free(pose, self._descriptions[row].radius)
+        radius = float(self._radius[row])
+        self._check_free(pose, radius, row)
         self._pose[row] = (pose.x, pose.y, float(wrap_angle(pose.theta)))
         self._vel[row] = 0.0
         self._blocked[row] = False
-        self._clearance[row] = self._clearance_at(self._pose[row:row + 1, :2],
-                                                  self._radius[row:row + 1])[0]
+        self._touch[row] = -1
+        self._clearance[row] = self._clearance_at(pose.x, pose.y, radius)
+        if self.robots_interact:
+            kernels.relink(row, pose.x, pose.y, self._rgrid, self._rhead, self._rnext,
+                           self._rprev, self._rcell)
         self._re_anchor(self._mask(row))
 
     def command(self, robot_id: str, linear: float, angular: float) -> None:
@@ -260,16 +719,33 @@ class World:
         if not (math.isfinite(linear) and math.isfinite(angular)):
             raise ValueError("velocities must be finite")
         row = self._row(robot_id)
-        limits = self._descriptions[row].limits
-        self._cmd[row] = (min(max(linear, -limits.linear), limits.linear),
-                          min(max(angular, -limits.angular), limits.angular))
+        lin_limit, ang_limit = self._limits[row]
+        self._cmd[row] = (min(max(linear, -lin_limit), lin_limit),
+                          min(max(angular, -ang_limit), ang_limit))
         self._cmd_time[row] = self.sim_time
         self._anchor[row] = self._pose[row]  # integrate the new command from here
         self._anchor_tick[row] = self._ticks
         self._applied[row] = self._cmd[row]
 
+    def command_rows(self, rows, linear, angular) -> None:
+        """``command`` for many robots at once, by row (each row at most once)."""
+        rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+        linear = np.broadcast_to(np.asarray(linear, dtype=float), rows.shape)
+        angular = np.broadcast_to(np.asarray(angular, dtype=float), rows.shape)
+        if not (np.isfinite(linear).all() and np.isfinite(angular).all()):
+            raise ValueError("velocities must be finite")
+        if len(rows) and (rows.min() < 0 or rows.max() >= self._n):
+            raise PlacementError("command_rows: a row is out of range")
+        limits = self._limits[rows]
+        self._cmd[rows, 0] = np.minimum(np.maximum(linear, -limits[:, 0]), limits[:, 0])
+        self._cmd[rows, 1] = np.minimum(np.maximum(angular, -limits[:, 1]), limits[:, 1])
+        self._cmd_time[rows] = self.sim_time
+        self._anchor[rows] = self._pose[rows]
+        self._anchor_tick[rows] = self._ticks
+        self._applied[rows] = self._cmd[rows]
+
     def _mask(self, row: int) -> np.ndarray:
-        mask = np.zeros(len(self._ids), bool)
+        mask = np.zeros(self._n, bool)
         mask[row] = True
         return mask
 
@@ -282,48 +758,52 @@ class World:
         and a robot's pose is always integrated from the pose where its current command
         began: one ``step(0.1)`` and five ``step(0.02)`` give bit-identical results.
         """
+        if not (_finite(dt) and dt >= 0):
+            raise ValueError(f"dt must be a finite number >= 0, got {dt!r}")
         result = StepResult(self.sim_time)
         self._pending += dt
         ticks = int(self._pending / self.tick_dt + 1e-6)
         self._pending = max(0.0, self._pending - ticks * self.tick_dt)
+        parts: list[Readings] = []
         while ticks > 0:
-            ticks -= self._advance(min(ticks, self._ticks_to_next_event()), result)
+            ticks -= self._advance(min(ticks, self._ticks_to_next_event()), result, parts)
+        result.readings = Readings.join(parts)
         result.sim_time = self.sim_time
         return result
 
     def step_to_next_reading(self) -> StepResult:
-        """Advance to the next tick at which some sensor falls due (at least one tick), and
-        return what happened: the loop's one engine call (the readings then go to each
-        robot's controller, whose commands apply before the next call)."""
+        """Advance to the next tick at which some sensor falls due (at least one tick, at
+        most MAX_BATCH), and return what happened: the loop's one engine call (the readings
+        then go to each robot's controller, whose commands apply before the next call)."""
         return self.step(self.tick_dt * self._ticks_to_next_event())
 
-    def sense_all(self) -> list[SonarReading]:
+    def sense_all(self) -> Readings:
         """Every sonar's noise-free reading now, for tools and tests; schedules, sequence
         numbers and generators are untouched."""
-        return self._sense(np.ones(len(self._s_robot), bool), advance=False)
+        return self._sense(np.arange(self._ns, dtype=np.int64), advance=False)
 
     def _ticks_to_next_event(self) -> int:
         """Ticks until (and including) the next one at which a sensor falls due."""
-        if len(self._s_next) == 0:
-            return 1_000_000
-        due_tick = int(np.ceil(np.min(self._s_next) / self.tick_dt - 1e-6))
-        return max(1, due_tick - self._ticks)
+        if self._ns == 0:
+            return MAX_BATCH
+        due_tick = math.ceil(float(self._s_next[:self._ns].min()) / self.tick_dt - 1e-6)
+        return max(1, min(MAX_BATCH, due_tick - self._ticks))
 
-    def _advance(self, batch: int, result: StepResult) -> int:
+    def _advance(self, batch: int, result: StepResult, parts: list[Readings]) -> int:
         """Advance at most ``batch`` ticks (fewer if a command goes stale first); sensors are
         read at the last one if they fall due. Returns the ticks advanced."""
-        if len(self._ids):
+        if self._n:
             batch = self._apply_cmd_timeout(batch)
-            if self._any_noisy:
+            if self._n_noisy:
                 batch = 1
                 self._apply_noise()
             self._move_bodies(batch, result)
         else:
             self._ticks += batch
-        now = self.sim_time
-        due = self._s_next <= now + _EPS
-        if due.any():
-            result.readings.extend(self._sense(due, advance=True))
+        if self._ns:
+            due = np.flatnonzero(self._s_next[:self._ns] <= self.sim_time + _EPS)
+            if len(due):
+                parts.append(self._sense(due, advance=True))
         return batch
 
     def _apply_cmd_timeout(self, batch: int) -> int:
@@ -331,144 +811,156 @@ class World:
         if self.cmd_timeout is None:
             return batch
         # a command is stale at the first tick whose time passes cmd_time + timeout
-        deadline = np.where(self._cmd.any(axis=1), self._cmd_time + self.cmd_timeout + _EPS,
-                            math.inf)
-        earliest = float(deadline.min())
+        earliest = kernels.cmd_timeout(self._n, self._cmd, self._cmd_time, self._applied,
+                                       self._anchor, self._anchor_tick, self._pose, self._ticks,
+                                       self.cmd_timeout, _EPS, (self._ticks + 1) * self.tick_dt)
         if earliest == math.inf:
             return batch
-        next_time = (self._ticks + 1) * self.tick_dt
-        if next_time > earliest:
-            stale = deadline < next_time
-            self._cmd[stale] = 0.0
-            self._re_anchor(stale)
-            deadline[stale] = math.inf
-            earliest = float(deadline.min())
-            if earliest == math.inf:
-                return batch
         first_stale_tick = math.floor(earliest / self.tick_dt) + 1
         return max(1, min(batch, first_stale_tick - self._ticks - 1))
 
+    def _noise_rng(self, row: int) -> np.random.Generator:
+        robot_id = self._ids[row]
+        rng = self._noise_rngs.get(robot_id)
+        if rng is None:
+            rng = self._noise_rngs[robot_id] = np.random.default_rng([self._seeds[row], 1])
+        return rng
+
     def _apply_noise(self) -> None:
         """Kinematic noise: a fresh draw every tick, so noisy robots re-anchor every tick."""
-        for row in np.flatnonzero(self._noisy):
+        noisy = self._noisy[:self._n]
+        for row in np.flatnonzero(noisy):
             noise = self._descriptions[row].noise
-            rng = self._noise_rngs[row]
+            rng = self._noise_rng(row)
             self._applied[row, 0] = self._cmd[row, 0] * (1.0 + rng.normal(0.0, noise.linear))
             self._applied[row, 1] = self._cmd[row, 1] * (1.0 + rng.normal(0.0, noise.angular))
-        self._re_anchor(self._noisy, keep_applied=True)
+        self._re_anchor(noisy, keep_applied=True)
 
     def _re_anchor(self, rows: np.ndarray, keep_applied: bool = False) -> None:
-        """Integrate these robots from their current pose from now on."""
-        self._anchor[rows] = self._pose[rows]
-        self._anchor_tick[rows] = self._ticks
+        """Integrate these robots (a mask over the live rows) from their current pose."""
+        n = self._n
+        self._anchor[:n][rows] = self._pose[:n][rows]
+        self._anchor_tick[:n][rows] = self._ticks
         if not keep_applied:
-            self._applied[rows] = self._cmd[rows]
+            self._applied[:n][rows] = self._cmd[:n][rows]
 
     def _move_bodies(self, batch: int, result: StepResult) -> None:
         start = self._ticks
-        bumps = self._bump_tick
-        kernels.move_bodies(self._pose, self._anchor, self._anchor_tick, self._applied,
-                            self._radius, self._clearance, self._blocked, self._distance,
-                            self._segments, self._bounds, start, batch, self.tick_dt, bumps,
-                            self._vel)
+        events = kernels.move_bodies(
+            self._n, self._pose, self._anchor, self._anchor_tick, self._applied, self._radius,
+            self._clearance, self._blocked, self._distance, self._vel, self._serial,
+            self._touch, *self._wall_arrays, self._horizon, self._bounds, self.robots_interact,
+            self._r_max, self._rgrid, self._rhead, self._rnext, self._rprev, self._rcell, start,
+            batch, self.tick_dt, self._active, self._ev_row, self._ev_tick, self._ev_hit,
+            self._ev_x, self._ev_y)
         self._ticks = start + batch
-        if bumps.max(initial=-1) >= 0:
-            for row in np.flatnonzero(bumps >= 0):
-                self._collisions[row] += 1
-                px, py, _ = self._pose[row]
-                result.collisions.append(CollisionEvent(
-                    self._ids[row], int(bumps[row]) * self.tick_dt, float(px), float(py),
-                    int(self._collisions[row])))
+        for e in range(events):
+            row, hit = int(self._ev_row[e]), int(self._ev_hit[e])
+            self._collisions[row] += 1
+            result.collisions.append(CollisionEvent(
+                self._ids[row], int(self._ev_tick[e]) * self.tick_dt, float(self._ev_x[e]),
+                float(self._ev_y[e]), int(self._collisions[row]),
+                "wall" if hit < 0 else self._ids[hit]))
 
     # ------------------------------------------------------------------ sensing
-    def _rebuild_sensor_tables(self) -> None:
-        """Flat per-sensor and per-ray tables; rebuilt on spawn and remove (rare)."""
-        sensors = [(row, s) for row, d in enumerate(self._descriptions) for s in d.sensors]
-        old = {}
-        if hasattr(self, "_s_key"):
-            old = {k: (n, q) for k, n, q in zip(self._s_key, self._s_next, self._s_seq)}
-        self._radius = np.array([d.radius for d in self._descriptions], float)
-        self._any_noisy = bool(self._noisy.any())
-        self._s_list = [s for _, s in sensors]
-        self._s_robot = np.array([row for row, _ in sensors], int)
-        self._s_key = [(self._ids[row], s.name) for row, s in sensors]
-        self._s_mount = np.array([[s.pose.x, s.pose.y, s.pose.theta] for _, s in sensors],
-                                 float).reshape(-1, 3)
-        self._s_min = np.array([s.min_range for _, s in sensors], float)
-        self._s_max = np.array([s.max_range for _, s in sensors], float)
-        self._s_noise = np.array([s.noise_std for _, s in sensors], float)
-        self._s_period = np.array([1.0 / s.rate for _, s in sensors], float)
-        self._s_silent_at = np.array([self._silent_at(row, s.name) for row, s in sensors], float)
-        # schedule and sequence survive a rebuild; a new sensor reads on the next tick, then
-        # every period after that
-        first = self.sim_time + self.tick_dt
-        self._s_next = np.array([old.get(k, (first, 0))[0] for k in self._s_key], float)
-        self._s_seq = np.array([old.get(k, (0, 0))[1] for k in self._s_key], np.int64)
-        self._sensor_noise = bool((self._s_noise > 0).any())
-        offsets = [ray_offsets(s) for _, s in sensors]
-        counts = np.array([len(o) for o in offsets], dtype=np.int64)
-        self._r_count = counts
-        self._r_start = (np.cumsum(counts) - counts).astype(np.int64)
-        self._r_angle = np.concatenate(offsets) if offsets else np.zeros(0)
-        self._s_robot = self._s_robot.astype(np.int64)
-        self._bump_tick = np.full(len(self._ids), -1, dtype=np.int64)
-
-    def _silent_at(self, row: int, sensor: str) -> float:
+    def _silent_at(self, robot_id: str, sensor: str, spawn_time: float) -> float:
         """Simulated time from which a fault silences this sensor (+inf: never)."""
         afters = [f.after for f in self.faults
-                  if f.kind == "silent" and f.applies_to(self._ids[row], sensor)]
-        return self._spawn_time[row] + min(afters) if afters else math.inf
+                  if f.kind == "silent" and f.applies_to(robot_id, sensor)]
+        return spawn_time + min(afters) if afters else math.inf
 
-    def _sense(self, due: np.ndarray, advance: bool) -> list[SonarReading]:
+    def _sense(self, sensor_ids: np.ndarray, advance: bool) -> Readings:
         now = self.sim_time
-        sensor_ids = np.flatnonzero(due)
-        values = kernels.sense(self._pose, self._s_robot, self._s_mount, self._r_start,
-                               self._r_count, self._r_angle, sensor_ids, self._segments,
-                               self._s_max)
-        if advance and self._sensor_noise:
-            for i in np.flatnonzero((self._s_noise[sensor_ids] > 0) & np.isfinite(values)):
+        values = kernels.sense(sensor_ids, self._pose, self._s_robot, self._s_mount,
+                               self._s_rstart, self._s_rcount, self._cones.angles, self._s_max,
+                               *self._wall_arrays, self.robots_interact, self._n, self._radius,
+                               self._r_max, self._rgrid, self._rhead, self._rnext, self._cand)
+        if advance:
+            noisy = np.flatnonzero((self._s_noise[sensor_ids] > 0) & np.isfinite(values))
+            for i in noisy.tolist():
                 s = sensor_ids[i]
-                rng = self._noise_rngs[self._s_robot[s]]
+                rng = self._noise_rng(int(self._s_robot[s]))
                 values[i] += rng.normal(0.0, self._s_noise[s])
         seqs = np.empty(len(sensor_ids), np.int64)
         speaks = np.empty(len(sensor_ids), np.bool_)
         kernels.finish_readings(values, sensor_ids, self._s_min, self._s_max, self._s_seq,
                                 self._s_next, self._s_period, self._s_silent_at, now, _EPS,
                                 advance, seqs, speaks)
-        return [SonarReading(self._s_key[s][0], self._s_list[s], seq, now, value)
-                for s, seq, value, speaking in zip(sensor_ids.tolist(), seqs.tolist(),
-                                                   values.tolist(), speaks.tolist())
-                if speaking]
+        if not speaks.all():
+            sensor_ids, seqs, values = sensor_ids[speaks], seqs[speaks], values[speaks]
+        return Readings(self._s_robot[sensor_ids], sensor_ids, seqs,
+                        np.full(len(sensor_ids), now), values)
 
     # ------------------------------------------------------------------ geometry
-    def _inside(self, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:
-        xmin, ymin, xmax, ymax = self.map.bounds
-        return ((xy[:, 0] - radius >= xmin) & (xy[:, 0] + radius <= xmax)
-                & (xy[:, 1] - radius >= ymin) & (xy[:, 1] + radius <= ymax))
+    def _free_at(self, x: float, y: float, radius: float, row: int) -> int:
+        """-2 if a disc there is free; -1 if it touches a wall or leaves the arena; else the
+        row of a robot it touches (not ``row``; only with robots interacting)."""
+        b = self._bounds
+        if not (x - radius >= b[0] and x + radius <= b[2] and y - radius >= b[1]
+                and y + radius <= b[3]):
+            return -1
+        cap = radius + self._horizon
+        if not kernels.grid_distance(x, y, cap, *self._wall_arrays) > radius:
+            return -1
+        if self.robots_interact and self._n:
+            return self._robot_at(row, x, y, radius)
+        return -2
 
-    def _free(self, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:
-        """Footprints clear of every wall and inside the arena bounds."""
-        clear = point_segment_distance(xy, self._segments) > radius
-        return self._inside(xy, radius) & clear
+    def _robot_at(self, row: int, x: float, y: float, radius: float) -> int:
+        other = kernels.overlapping_robot(row, x, y, radius, 0.0, self._pose, self._radius,
+                                          self._r_max, self._rgrid, self._rhead, self._rnext)
+        return -2 if other < 0 else other
 
-    def _clearance_at(self, xy: np.ndarray, radius: np.ndarray) -> np.ndarray:
-        """A lower bound of how far each footprint can move before touching a wall or the
+    def _clearance_at(self, x: float, y: float, radius: float) -> float:
+        """A lower bound of how far a footprint can move before touching a wall or the
         arena's edge (0 if it touches already)."""
-        xmin, ymin, xmax, ymax = self.map.bounds
-        edge = np.minimum.reduce([xy[:, 0] - xmin, xmax - xy[:, 0], xy[:, 1] - ymin,
-                                  ymax - xy[:, 1]])
-        wall = point_segment_distance(xy, self._segments)
-        return np.maximum(0.0, np.minimum(edge, wall) - radius)
+        xmin, ymin, xmax, ymax = self._bounds
+        edge = min(x - xmin, xmax - x, y - ymin, ymax - y)
+        wall = kernels.grid_distance(x, y, radius + self._horizon, *self._wall_arrays)
+        return max(0.0, min(edge, wall) - radius)
 
-    def _check_free(self, pose: Pose, radius: float) -> None:
-        if not all(map(math.isfinite, (pose.x, pose.y, pose.theta))):
+    def _check_free(self, pose: Pose, radius: float, row: int) -> None:
+        if not _finite(pose.x, pose.y, pose.theta):
             raise PlacementError("pose must be finite")
-        if not self.is_free(pose.x, pose.y, radius):
+        where = self._free_at(pose.x, pose.y, radius, row)
+        if where == -1:
             raise PlacementError(f"pose ({pose.x:.3f}, {pose.y:.3f}) collides with a wall "
                                  "or leaves the arena")
+        if where >= 0:
+            raise PlacementError(f"pose ({pose.x:.3f}, {pose.y:.3f}) collides with robot "
+                                 f"{self._ids[where]!r}")
 
     def _row(self, robot_id: str) -> int:
         try:
             return self._index[robot_id]
         except KeyError:
             raise PlacementError(f"unknown robot id {robot_id!r}") from None
+
+    def _live_state(self) -> dict:
+        """Copies of everything that makes the world's state (for tests: a refused change
+        must leave it equal)."""
+        n, ns = self._n, self._ns
+        state = {name: getattr(self, name)[:n].copy() for name in _ROBOT_TABLES
+                 if name not in ("_active", "_cand", "_rnext", "_rprev")}
+        state.update({name: getattr(self, name)[:ns].copy() for name in _SENSOR_TABLES})
+        state.update(
+            rhead=self._rhead.copy(), links=self._links(), ids=list(self._ids),
+            index=dict(self._index), descriptions=[id(d) for d in self._descriptions],
+            seeds=list(self._seeds), r_sensors=[list(s) for s in self._r_sensors],
+            s_desc=[id(d) for d in self._s_desc], s_owner_index=list(self._s_owner_index),
+            noise_rngs=sorted(self._noise_rngs), counters=(
+                self._n, self._ns, self._ticks, self._pending, self._next_serial,
+                self._n_noisy, self._r_max),
+            rng=self._rng.bit_generator.state, cones=self._cones.snapshot())
+        return state
+
+    def _links(self) -> list:
+        """Each robot grid cell's rows, in list order."""
+        cells = []
+        for cell in np.flatnonzero(self._rhead >= 0).tolist():
+            rows, j = [], int(self._rhead[cell])
+            while j >= 0:
+                rows.append(j)
+                j = int(self._rnext[j])
+            cells.append((cell, rows))
+        return cells

@@ -121,7 +121,7 @@ class ServerNode:
                     wait = (world.sim_time + tick - target) / rtf
                     stop.wait(min(wait, 0.005))
                     continue
-            self.outputs.publish(world.step(tick))
+            self.outputs.publish(world.step(tick), world)
             if world.sim_time >= next_odom - 1e-9:
                 next_odom = world.sim_time + odom_period
                 self.outputs.publish_odometry(world)
@@ -155,14 +155,15 @@ class ServerNode:
                     stop.wait(min(ahead, 0.05))
                     continue
             result = world.step_to_next_reading()
-            self.outputs.publish(result)
+            self.outputs.publish(result, world)
             self.outputs.publish_odometry(world)
             self.outputs.publish_clock(world.sim_time, rtf)
             self._answers = {}
-            for reading in result.readings:
-                if reading.robot_id in self._tokens:
-                    seq = max(self._answers.get(reading.robot_id, -1), reading.seq)
-                    self._answers[reading.robot_id] = seq
+            readings = result.readings
+            for row, seq in zip(readings.robot.tolist(), readings.seq.tolist()):
+                robot_id = world.robot_id(row)
+                if robot_id in self._tokens:
+                    self._answers[robot_id] = max(self._answers.get(robot_id, -1), seq)
             deadline = time.monotonic() + timeout
             while self._answers and not stop.is_set():
                 left = deadline - time.monotonic()
@@ -303,6 +304,8 @@ def add_arguments(parser) -> None:
                         help="each sensor tick waits for every live robot's answer")
     parser.add_argument("--lockstep-timeout", type=float, default=1.0, metavar="S",
                         help="wall seconds a robot may take to answer (default %(default)s)")
+    parser.add_argument("--ghost-robots", action="store_true",
+                        help="robots neither see nor block each other (as in STDR)")
     parser.add_argument("--fault", action="append", default=[], metavar="ROBOT:SENSOR:silent@T",
                         help="the sensor stops answering T simulated seconds after the "
                         "robot's spawn (ROBOT may be '*'); repeatable")
@@ -320,7 +323,8 @@ def run(args) -> int:
     description = load_description(args.description)
     faults = [parse_fault(text) for text in args.fault]
     world = World(world_map, physics_rate=args.physics_rate, seed=args.seed,
-                  cmd_timeout=args.cmd_timeout or None, faults=faults)
+                  cmd_timeout=args.cmd_timeout or None, faults=faults,
+                  robots_interact=not args.ghost_robots)
     stop = stop_on_signals()
     with open_session(config_from_args(args)) as session:
         options = ServerOptions(args.prefix, args.realtime_factor, args.odom_rate,

@@ -67,34 +67,40 @@ class Outputs:
             for publisher in link.publishers():
                 publisher.undeclare()
 
-    def publish(self, result: StepResult) -> None:
-        """A step's readings and collision events, each on its robot's keys."""
-        for reading in result.readings:
-            link = self.links.get(reading.robot_id)
+    def publish(self, result: StepResult, world: World) -> None:
+        """A step's readings and collision events, each on its robot's keys (right after
+        the step: the readings' rows are the world's rows until it changes)."""
+        readings = result.readings
+        ids, sensors = world.robot_id, world.sensor
+        for row, s, seq, stamp, value in zip(readings.robot.tolist(), readings.sensor.tolist(),
+                                             readings.seq.tolist(), readings.stamp.tolist(),
+                                             readings.range.tolist()):
+            robot_id = ids(row)
+            link = self.links.get(robot_id)
             if link is None:
                 continue
-            s = reading.sensor
-            message = Range(reading.stamp, reading.seq, f"{reading.robot_id}/{s.name}",
-                            ULTRASOUND, s.field_of_view, s.min_range, s.max_range, reading.range)
-            link.sonars[s.name].put(encode(message))
+            sensor = sensors(s)
+            message = Range(stamp, seq, f"{robot_id}/{sensor.name}", ULTRASOUND,
+                            sensor.field_of_view, sensor.min_range, sensor.max_range, value)
+            link.sonars[sensor.name].put(encode(message))
         for event in result.collisions:
-            log.info("collision: %s at (%.3f, %.3f), %d so far", event.robot_id, event.x,
-                     event.y, event.count)
+            log.info("collision: %s at (%.3f, %.3f) with %s, %d so far", event.robot_id,
+                     event.x, event.y, event.hit, event.count)
             link = self.links.get(event.robot_id)
             if link is not None:
-                link.collision.put(encode(Collision(event.stamp, event.x, event.y, event.count)))
+                link.collision.put(encode(Collision(event.stamp, event.x, event.y, event.count,
+                                                    event.hit)))
 
     def publish_odometry(self, world: World) -> None:
         now = world.sim_time
-        poses = world.poses()
+        poses, velocities = world.poses(), world.velocities()
         for row, robot_id in enumerate(world.robot_ids):
             link = self.links.get(robot_id)
             if link is None:
                 continue
-            linear, angular = world.velocity(robot_id)
-            x, y, theta = poses[row]
-            link.odom.put(encode(Odometry(now, link.odom_seq, float(x), float(y), float(theta),
-                                          linear, angular)))
+            x, y, theta = poses[row].tolist()
+            linear, angular = velocities[row].tolist()
+            link.odom.put(encode(Odometry(now, link.odom_seq, x, y, theta, linear, angular)))
             link.odom_seq += 1
 
     def publish_clock(self, sim_time: float, realtime_factor: float) -> None:

@@ -80,12 +80,21 @@ def run_ticks(world: World, ticks: int):
     return [world.step(world.tick_dt) for _ in range(ticks)]
 
 
+def readings_of(world: World, res) -> list:
+    """A StepResult's readings (arrays) as SonarReading objects."""
+    return world.sonar_readings(res.readings)
+
+
+def tick_readings(world: World) -> list:
+    return readings_of(world, world.step(world.tick_dt))
+
+
 def next_ranges(world: World, max_ticks: int = 100) -> dict[str, float]:
     """Step until the next tick with sonar readings; their ranges by sensor name."""
     for _ in range(max_ticks):
         res = world.step(world.tick_dt)
         if res.readings:
-            return {r.sensor.name: r.range for r in res.readings}
+            return {r.sensor.name: r.range for r in readings_of(world, res)}
     raise AssertionError("no readings")
 
 
@@ -362,8 +371,9 @@ def test_collision_with_arena_bounds():
     run_ticks(world, 50)
     assert world.pose("r") == pose
     assert world.collisions("r") == 1
-    assert not world.is_free(0.0, 0.9, 0.2)
-    assert world.is_free(0.0, 0.7, 0.2)
+    assert not world.is_free(0.5, 0.9, 0.2)
+    assert world.is_free(0.5, 0.7, 0.2)
+    assert not world.is_free(0.0, 0.5, 0.2)  # the robot's own body is there
 
 
 def test_fast_robot_does_not_tunnel_through_a_wall():
@@ -391,7 +401,8 @@ def _fallback_heading(seed: int) -> float:
 def test_placement_falls_back_to_map_spawn_after_50_tries(region):
     assert PLACEMENT_TRIES == 50
     spawn = Pose(-3.0, 4.0, 1.0)
-    world = World(make_map([(2.0, -1.0, 2.0, 1.0)], spawn=spawn))
+    # ghosts: both may fall back to the spawn pose (robots that interact may not, see below)
+    world = World(make_map([(2.0, -1.0, 2.0, 1.0)], spawn=spawn), robots_interact=False)
     a = world.spawn("a", BARE, region=region, seed=1)
     b = world.spawn("b", BARE, region=region, seed=2)
     for placement in (a, b):
@@ -415,8 +426,10 @@ def test_placement_in_a_free_region(dd_map, default_robot):
         p = placement.pose
         assert placement.fallback is False and 1 <= placement.tries <= 50
         assert x0 <= p.x <= x1 and y0 <= p.y <= y1
-        assert world.is_free(p.x, p.y, 0.2)
+        assert not world.is_free(p.x, p.y, 0.2)  # its own body is there now
         assert shapely.distance(shapely.Point(p.x, p.y), dd_map.walls) > 0.2
+        others = world.poses()[:-1, :2]  # clear of the robots placed before it
+        assert np.all(np.hypot(*(others - [p.x, p.y]).T) > 0.4)
         assert world.pose(f"r{i}") == p
         thetas.add(p.theta)
     assert len(thetas) == 20
@@ -485,7 +498,7 @@ def test_remove_then_unknown_id(default_robot):
         with pytest.raises(PlacementError):
             call()
     assert world.pose("b") == Pose(5.0, 0.0, 0.0)
-    readings = world.step(world.tick_dt).readings
+    readings = tick_readings(world)
     assert {r.robot_id for r in readings} == {"b"} and len(readings) == 2
 
 
@@ -584,7 +597,7 @@ def test_side_sonar_reads_distance_from_its_mount(default_robot):
     world = World(_wall_at_y(2.0))
     world.spawn("r", default_robot, pose=Pose(0.0, 0.0, 0.0))
     res = world.step(world.tick_dt)
-    by_name = {r.sensor.name: r for r in res.readings}
+    by_name = {r.sensor.name: r for r in readings_of(world, res)}
     assert set(by_name) == {"left", "right"}
     spacing = np.max(np.diff(ray_offsets(default_robot.sensors[0])))
     left = by_name["left"].range
@@ -602,7 +615,7 @@ def test_side_sonar_reads_distance_from_its_mount(default_robot):
 def test_sonar_beyond_max_range_reads_plus_inf(default_robot):
     world = World(_wall_at_y(3.5))  # 3.3 m from the sensor, max_range 3.0
     world.spawn("r", default_robot, pose=Pose(0.0, 0.0, 0.0))
-    ranges = {r.sensor.name: r.range for r in world.step(world.tick_dt).readings}
+    ranges = {r.sensor.name: r.range for r in tick_readings(world)}
     assert ranges == {"left": math.inf, "right": math.inf}
     world.move("r", Pose(0.0, 0.4, 0.0))  # now 2.9 m: a reading
     ranges = next_ranges(world)
@@ -612,7 +625,7 @@ def test_sonar_beyond_max_range_reads_plus_inf(default_robot):
 def test_sonar_closer_than_min_range_reads_minus_inf(default_robot):
     world = World(_wall_at_y(0.45))  # 0.25 m from the sensor, min_range 0.3; body clear (0.45 > 0.2)
     world.spawn("r", default_robot, pose=Pose(0.0, 0.0, 0.0))
-    ranges = {r.sensor.name: r.range for r in world.step(world.tick_dt).readings}
+    ranges = {r.sensor.name: r.range for r in tick_readings(world)}
     assert ranges == {"left": -math.inf, "right": math.inf}
     world.move("r", Pose(0.0, -0.1, 0.0))  # 0.35 m
     ranges = next_ranges(world)
@@ -626,7 +639,7 @@ def _reading_ticks(default_robot, ticks=51):
     for tick in range(1, ticks + 1):
         res = world.step(world.tick_dt)
         assert res.sim_time == pytest.approx(tick * world.tick_dt, abs=1e-12)
-        for r in res.readings:
+        for r in readings_of(world, res):
             assert r.stamp == res.sim_time == world.sim_time
             per_sensor[r.sensor.name].append((tick, r))
     return per_sensor
@@ -664,7 +677,7 @@ def test_sonar_cone_detects_wall_at_its_edge(default_robot):
     def left_range(world_map, description=default_robot):
         world = World(world_map)
         world.spawn("r", description, pose=Pose(0.0, 0.0, 0.0))
-        return {r.sensor.name: r.range for r in world.step(world.tick_dt).readings}["left"]
+        return {r.sensor.name: r.range for r in tick_readings(world)}["left"]
 
     # 14 degrees off the axis (the cone's half angle is 15): the axis ray misses it
     edge_map = small_wall(14.0)
@@ -690,7 +703,8 @@ def _noisy_robot(noise_std: float) -> RobotDescription:
 def _left_ranges(noise_std: float, seed: int, ticks: int = 2000) -> np.ndarray:
     world = World(_wall_at_y(2.0), physics_rate=50.0, seed=seed)
     world.spawn("r", _noisy_robot(noise_std), pose=Pose(0.0, 0.0, 0.0))
-    values = [r.range for res in run_ticks(world, ticks) for r in res.readings]
+    values = [r.range for res in run_ticks(world, ticks)
+              for r in readings_of(world, res)]
     assert len(values) == ticks  # one reading per tick at 50 Hz
     return np.array(values)
 
@@ -715,11 +729,11 @@ def test_sonar_without_noise_is_constant():
 def test_sense_all_reads_every_sonar_without_touching_the_schedule(default_robot):
     world = World(_wall_at_y(2.0))
     world.spawn("r", default_robot, pose=Pose(0.0, 0.0, 0.0))
-    readings = world.sense_all()
+    readings = world.sonar_readings(world.sense_all())
     assert readings is not None
     assert {r.sensor.name: r.range for r in readings} == pytest.approx({"left": 1.8, "right": math.inf},
                                                                         abs=1e-3)
-    assert [r.seq for r in world.step(world.tick_dt).readings] == [0, 0]
+    assert [r.seq for r in tick_readings(world)] == [0, 0]
 
 
 # --- determinism -----------------------------------------------------------------------------
@@ -752,7 +766,7 @@ def _run_controlled(world_map, seed, steps=1000):
                 turn = 1.0
             world.command(robot_id, 0.3, turn)
         res = world.step(world.tick_dt)
-        for r in res.readings:
+        for r in readings_of(world, res):
             latest[(r.robot_id, r.sensor.name)] = r.range
             log.append((r.robot_id, r.sensor.name, r.seq, r.stamp, r.range))
         log.extend(("collision", c.robot_id, c.stamp, c.x, c.y, c.count) for c in res.collisions)
