@@ -46,7 +46,8 @@ if TYPE_CHECKING:
 PLACEMENT_TRIES = 50  # the paper's rule: 50 random tries, then the map's default pose
 MAX_RAYS = 1024       # rays in one sonar cone
 MAX_BATCH = 1_000_000  # ticks in one batch (a step of more ticks takes several)
-ROBOT_CELL = 1.0      # m: the robot grid's cell
+ROBOT_CELL = 0.5      # m: the robot grid's cell
+GAP_HORIZON = 0.25    # m: how far a look for other robots goes
 MAX_ROBOT_CELLS = 1 << 20
 _EPS = 1e-9
 
@@ -71,12 +72,14 @@ class Readings:
     """Sonar readings as arrays, one entry per reading, in the order the engine made them.
 
     ``robot``: robot rows (``World.robot_id(row)``); ``sensor``: sensor rows
-    (``World.sensor(i)``, ``World.sensor_name(i)``); both valid until the next spawn or
-    removal. ``range`` follows REP-117: +inf no return, -inf closer than min_range.
+    (``World.sensor(i)``, ``World.sensor_name(i)``), both valid until the next spawn or
+    removal; ``slot``: the sensor's index in its robot's ``description.sensors``. ``range``
+    follows REP-117: +inf no return, -inf closer than min_range.
     """
 
-    robot: np.ndarray   # int64
-    sensor: np.ndarray  # int64
+    robot: np.ndarray   # int64: robot row
+    sensor: np.ndarray  # int64: sensor row
+    slot: np.ndarray    # int64: the sensor's place in its robot's description.sensors
     seq: np.ndarray     # int64
     stamp: np.ndarray   # float64, simulated s
     range: np.ndarray   # float64, m
@@ -87,7 +90,7 @@ class Readings:
     @classmethod
     def empty(cls) -> Readings:
         none = np.zeros(0, np.int64)
-        return cls(none, none, none, np.zeros(0), np.zeros(0))
+        return cls(none, none, none, none, np.zeros(0), np.zeros(0))
 
     @classmethod
     def join(cls, parts: list[Readings]) -> Readings:
@@ -96,7 +99,7 @@ class Readings:
         if len(parts) == 1:
             return parts[0]
         return cls(*(np.concatenate([getattr(p, name) for p in parts])
-                     for name in ("robot", "sensor", "seq", "stamp", "range")))
+                     for name in ("robot", "sensor", "slot", "seq", "stamp", "range")))
 
 
 @dataclass(frozen=True)
@@ -231,6 +234,8 @@ class _Cones:
 
     def __init__(self):
         self.angles = np.zeros(64)
+        self.cos = np.zeros(64)  # of each angle
+        self.sin = np.zeros(64)
         self.used = 0            # entries of ``angles`` in use (live or dead)
         self.live = 0            # entries belonging to live cones
         self.ids: dict[tuple, int] = {}  # cone -> id
@@ -246,18 +251,20 @@ class _Cones:
                                ray_count(SensorDescription("", Pose(0, 0), fov, rays=rays)))
                    for fov, rays in fresh]
         need = self.used + sum(len(o) for o in offsets)
-        angles = self.angles
+        angles, cos, sin = self.angles, self.cos, self.sin
         if need > len(angles):
-            angles = np.zeros(max(need, 2 * len(angles)))
-            angles[:self.used] = self.angles[:self.used]
+            angles, cos, sin = (_grown(a[:self.used], max(need, 2 * len(angles)))
+                                for a in (angles, cos, sin))
         used = self.used
         starts = []
         for o in offsets:
             angles[used:used + len(o)] = o
+            cos[used:used + len(o)] = np.cos(o)
+            sin[used:used + len(o)] = np.sin(o)
             starts.append(used)
             used += len(o)
         # nothing above can fail half-way in a way that is seen; now commit
-        self.angles, self.used = angles, used
+        self.angles, self.cos, self.sin, self.used = angles, cos, sin, used
         for cone, first, o in zip(fresh, starts, offsets):
             self.ids[cone] = len(self.start)
             self.start.append(first)
@@ -273,10 +280,10 @@ class _Cones:
     def mark(self, cones: list[tuple]):
         """What ``restore`` needs to undo an ``acquire`` of these cones."""
         known = {self.ids[cone]: self.refs[self.ids[cone]] for cone in cones if cone in self.ids}
-        return len(self.start), self.used, self.live, self.angles, known
+        return len(self.start), self.used, self.live, (self.angles, self.cos, self.sin), known
 
     def restore(self, mark) -> None:
-        length, self.used, self.live, self.angles, refs = mark
+        length, self.used, self.live, (self.angles, self.cos, self.sin), refs = mark
         for key in self.keys[length:]:
             if key is not None and self.ids.get(key, -1) >= length:
                 del self.ids[key]
@@ -297,16 +304,17 @@ class _Cones:
         """Drop unused cones' angles if they are most of the table; True if anything moved."""
         if self.used - self.live <= max(self.live, 4096):
             return False
-        angles = np.zeros(max(64, 2 * self.live))
+        tables = [np.zeros(max(64, 2 * self.live)) for _ in range(3)]
         used = 0
         for i, key in enumerate(self.keys):
             if key is None:
                 continue
-            n = self.count[i]
-            angles[used:used + n] = self.angles[self.start[i]:self.start[i] + n]
+            n, first = self.count[i], self.start[i]
+            for new, old in zip(tables, (self.angles, self.cos, self.sin)):
+                new[used:used + n] = old[first:first + n]
             self.start[i] = used
             used += n
-        self.angles, self.used = angles, used
+        (self.angles, self.cos, self.sin), self.used = tables, used
         return True
 
     def snapshot(self) -> tuple:
@@ -328,8 +336,10 @@ _ROBOT_TABLES = {
     "_serial": ((), np.int64),        # a number never reused, for contacts
     "_touch": ((), np.int64),         # serial of the robot last bumped (until moving free)
     "_rnext": ((), np.int64), "_rprev": ((), np.int64), "_rcell": ((), np.int64),  # grid
-    "_active": ((), np.int64), "_cand": ((3,), np.float64),  # kernels' scratch
-}
+    "_rclear": ((), np.float64),      # lower bound of the gap to any other robot
+    "_stuck": ((), np.bool_), "_stuck_vw": ((2,), np.float64),  # see kernels.move_bodies
+    "_active": ((), np.int64), "_cand": ((3,), np.float64), "_gaps": ((), np.float64),
+}  # the last three: the kernels' scratch
 _EVENT_TABLES = {"_ev_row": np.int64, "_ev_tick": np.int64, "_ev_hit": np.int64,
                  "_ev_x": np.float64, "_ev_y": np.float64}  # two per robot row
 _SENSOR_TABLES = {
@@ -337,6 +347,7 @@ _SENSOR_TABLES = {
     "_s_max": ((), np.float64), "_s_noise": ((), np.float64), "_s_period": ((), np.float64),
     "_s_silent_at": ((), np.float64), "_s_next": ((), np.float64), "_s_seq": ((), np.int64),
     "_s_cone": ((), np.int64), "_s_rstart": ((), np.int64), "_s_rcount": ((), np.int64),
+    "_s_slot": ((), np.int64),        # the sensor's place in its description
 }
 
 
@@ -393,7 +404,6 @@ class World:
         self._seeds: list[int] = []
         self._r_sensors: list[list[int]] = []  # each robot's sensor rows
         self._s_desc: list[SensorDescription] = []
-        self._s_owner_index: list[int] = []    # the sensor's place in its description
         self._noise_rngs: dict[str, np.random.Generator] = {}  # made when first needed
         self._n_noisy = 0
         self._r_max = 0.0
@@ -406,6 +416,12 @@ class World:
         for name, (shape, dtype) in _SENSOR_TABLES.items():
             setattr(self, name, np.zeros((capacity,) + shape, dtype))
         self._rhead = np.full(int(self._rgrid[3] * self._rgrid[4]), -1, np.int64)
+        segments = len(self._wall_arrays[0])
+        self._seen = np.zeros(segments, np.int64)      # sense's scratch: segment stamps
+        self._seg_spans = np.zeros((max(segments, 16), 3), np.int64)
+        self._dirs = np.zeros((MAX_RAYS, 2))
+        self._dir_stamp = np.zeros(MAX_RAYS, np.int64)
+        self._stamp = np.zeros(1, np.int64)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -436,9 +452,9 @@ class World:
     def sensor_name(self, i: int) -> str:
         return self._s_desc[i].name
 
-    def sensor_index(self, i: int) -> int:
+    def sensor_slot(self, i: int) -> int:
         """Sensor row ``i``'s place in its robot's description (``sensors[k]``)."""
-        return self._s_owner_index[i]
+        return int(self._s_slot[i])
 
     def description(self, robot_id: str) -> RobotDescription:
         return self._descriptions[self._row(robot_id)]
@@ -549,12 +565,14 @@ class World:
         undo = [lambda: self._cones.restore(mark)]
         try:
             self._reserve(row + 1, first + k)
+            near, gaps, own_gap = self._neighbours(row, pose.x, pose.y, body.radius)
             cones = self._acquire_cones(body.cones)
-            self._write_body(row, first, body, pose, cones)
+            self._write_body(row, first, body, pose, cones, own_gap)
             undo.append(lambda: self._unlink_new(row, cell))
             self._link_new(row, cell)
-            undo.append(lambda: self._unregister(robot_id, row, first, counters))
-            self._register(robot_id, description, body, seed, row, first, k)
+            before = self._rclear[near]
+            undo.append(lambda: self._unregister(robot_id, row, first, counters, near, before))
+            self._register(robot_id, description, body, seed, row, first, k, near, gaps)
         except BaseException:
             for step in reversed(undo):
                 step()
@@ -575,11 +593,23 @@ class World:
             for name, array in grown.items():
                 setattr(self, name, array)
 
+    def _neighbours(self, row: int, x: float, y: float, radius: float):
+        """Robots within GAP_HORIZON of a disc there (not ``row``): their rows, their gaps
+        to it, and its gap to the nearest (GAP_HORIZON if none; inf for ghosts)."""
+        if not (self.robots_interact and self._n):
+            return np.zeros(0, np.int64), np.zeros(0), (GAP_HORIZON if self.robots_interact
+                                                         else math.inf)
+        found = kernels.near_robots(row, x, y, radius, GAP_HORIZON, self._pose, self._radius,
+                                    self._r_max, self._rgrid, self._rhead, self._rnext,
+                                    self._active, self._gaps)
+        rows, gaps = self._active[:found].copy(), self._gaps[:found].copy()
+        return rows, gaps, float(gaps.min(initial=GAP_HORIZON))
+
     def _acquire_cones(self, cones: list[tuple]) -> list[int]:
         return self._cones.acquire(cones)
 
-    def _write_body(self, row: int, first: int, body: _Body, pose: Pose,
-                    cones: list[int]) -> None:
+    def _write_body(self, row: int, first: int, body: _Body, pose: Pose, cones: list[int],
+                    gap: float) -> None:
         """The new rows (not live yet)."""
         now = self.sim_time
         x, y, theta = pose.x, pose.y, pose.theta
@@ -587,7 +617,7 @@ class World:
         self._cmd[row] = self._vel[row] = self._applied[row] = 0.0
         self._anchor_tick[row] = self._ticks
         self._cmd_time[row] = self._spawn_time[row] = now
-        self._blocked[row] = False
+        self._blocked[row] = self._stuck[row] = False
         self._collisions[row] = 0
         self._distance[row] = 0.0
         self._noisy[row] = body.noisy
@@ -596,6 +626,7 @@ class World:
         self._serial[row] = self._next_serial
         self._touch[row] = -1
         self._clearance[row] = self._clearance_at(x, y, body.radius)
+        self._rclear[row] = gap
         end = first + len(cones)
         self._s_robot[first:end] = row
         self._s_mount[first:end] = body.mounts
@@ -608,6 +639,7 @@ class World:
         self._s_cone[first:end] = cones
         self._s_rstart[first:end] = [self._cones.start[c] for c in cones]
         self._s_rcount[first:end] = [self._cones.count[c] for c in cones]
+        self._s_slot[first:end] = np.arange(len(cones))
 
     def _link_new(self, row: int, cell: int) -> None:
         if self.robots_interact:
@@ -622,14 +654,13 @@ class World:
                 self._rprev[after] = -1
 
     def _register(self, robot_id: str, description: RobotDescription, body: _Body, seed: int,
-                  row: int, first: int, k: int) -> None:
-        """Make the new rows live."""
+                  row: int, first: int, k: int, near: np.ndarray, gaps: np.ndarray) -> None:
+        """Make the new rows live (and the robots near them know it)."""
         self._ids.append(robot_id)
         self._descriptions.append(description)
         self._seeds.append(seed)
         self._r_sensors.append(list(range(first, first + k)))
         self._s_desc.extend(description.sensors)
-        self._s_owner_index.extend(range(k))
         for s, sensor in enumerate(description.sensors):
             self._s_silent_at[first + s] = self._silent_at(robot_id, sensor.name, self.sim_time)
         self._index[robot_id] = row
@@ -637,14 +668,16 @@ class World:
         self._next_serial += 1
         self._n_noisy += body.noisy
         self._r_max = max(self._r_max, body.radius)
+        self._rclear[near] = np.minimum(self._rclear[near], gaps)
 
-    def _unregister(self, robot_id: str, row: int, first: int, counters: tuple) -> None:
+    def _unregister(self, robot_id: str, row: int, first: int, counters: tuple,
+                    near: np.ndarray, before: np.ndarray) -> None:
         """Undo ``_register``, whatever part of it happened."""
+        self._rclear[near] = before
         if self._index.get(robot_id) == row:
             del self._index[robot_id]
         for table, length in ((self._ids, row), (self._descriptions, row), (self._seeds, row),
-                              (self._r_sensors, row), (self._s_desc, first),
-                              (self._s_owner_index, first)):
+                              (self._r_sensors, row), (self._s_desc, first)):
             del table[length:]
         self._n, self._ns, self._next_serial, self._n_noisy, self._r_max = counters
 
@@ -692,11 +725,9 @@ class World:
                 table = getattr(self, name)
                 table[s] = table[last]
             self._s_desc[s] = self._s_desc[last]
-            self._s_owner_index[s] = self._s_owner_index[last]
             owned = self._r_sensors[int(self._s_robot[s])]
             owned[owned.index(last)] = s
         self._s_desc.pop()
-        self._s_owner_index.pop()
         self._ns = last
 
     def move(self, robot_id: str, pose: Pose) -> None:
@@ -706,12 +737,14 @@ class World:
         self._check_free(pose, radius, row)
         self._pose[row] = (pose.x, pose.y, float(wrap_angle(pose.theta)))
         self._vel[row] = 0.0
-        self._blocked[row] = False
+        self._blocked[row] = self._stuck[row] = False
         self._touch[row] = -1
         self._clearance[row] = self._clearance_at(pose.x, pose.y, radius)
         if self.robots_interact:
             kernels.relink(row, pose.x, pose.y, self._rgrid, self._rhead, self._rnext,
                            self._rprev, self._rcell)
+            near, gaps, self._rclear[row] = self._neighbours(row, pose.x, pose.y, radius)
+            self._rclear[near] = np.minimum(self._rclear[near], gaps)
         self._re_anchor(self._mask(row))
 
     def command(self, robot_id: str, linear: float, angular: float) -> None:
@@ -850,8 +883,9 @@ class World:
             self._n, self._pose, self._anchor, self._anchor_tick, self._applied, self._radius,
             self._clearance, self._blocked, self._distance, self._vel, self._serial,
             self._touch, *self._wall_arrays, self._horizon, self._bounds, self.robots_interact,
-            self._r_max, self._rgrid, self._rhead, self._rnext, self._rprev, self._rcell, start,
-            batch, self.tick_dt, self._active, self._ev_row, self._ev_tick, self._ev_hit,
+            self._r_max, self._rgrid, self._rhead, self._rnext, self._rprev, self._rcell,
+            self._rclear, GAP_HORIZON, self._stuck, self._stuck_vw, start, batch, self.tick_dt,
+            self._active, self._ev_row, self._ev_tick, self._ev_hit,
             self._ev_x, self._ev_y)
         self._ticks = start + batch
         for e in range(events):
@@ -871,10 +905,15 @@ class World:
 
     def _sense(self, sensor_ids: np.ndarray, advance: bool) -> Readings:
         now = self.sim_time
+        if len(self._seg_spans) < self._n:  # one row per candidate segment or robot
+            self._seg_spans = np.zeros((2 * self._n, 3), np.int64)
         values = kernels.sense(sensor_ids, self._pose, self._s_robot, self._s_mount,
-                               self._s_rstart, self._s_rcount, self._cones.angles, self._s_max,
-                               *self._wall_arrays, self.robots_interact, self._n, self._radius,
-                               self._r_max, self._rgrid, self._rhead, self._rnext, self._cand)
+                               self._s_rstart, self._s_rcount, self._cones.angles,
+                               self._cones.cos, self._cones.sin, self._s_max,
+                               *self._wall_arrays, self._seen, self._stamp,
+                               self.robots_interact, self._n, self._radius, self._r_max,
+                               self._rgrid, self._rhead, self._rnext, self._cand,
+                               self._seg_spans, self._dirs, self._dir_stamp)
         if advance:
             noisy = np.flatnonzero((self._s_noise[sensor_ids] > 0) & np.isfinite(values))
             for i in noisy.tolist():
@@ -888,7 +927,7 @@ class World:
                                 advance, seqs, speaks)
         if not speaks.all():
             sensor_ids, seqs, values = sensor_ids[speaks], seqs[speaks], values[speaks]
-        return Readings(self._s_robot[sensor_ids], sensor_ids, seqs,
+        return Readings(self._s_robot[sensor_ids], sensor_ids, self._s_slot[sensor_ids], seqs,
                         np.full(len(sensor_ids), now), values)
 
     # ------------------------------------------------------------------ geometry
@@ -947,7 +986,7 @@ class World:
             rhead=self._rhead.copy(), links=self._links(), ids=list(self._ids),
             index=dict(self._index), descriptions=[id(d) for d in self._descriptions],
             seeds=list(self._seeds), r_sensors=[list(s) for s in self._r_sensors],
-            s_desc=[id(d) for d in self._s_desc], s_owner_index=list(self._s_owner_index),
+            s_desc=[id(d) for d in self._s_desc],
             noise_rngs=sorted(self._noise_rngs), counters=(
                 self._n, self._ns, self._ticks, self._pending, self._next_serial,
                 self._n_noisy, self._r_max),

@@ -296,8 +296,10 @@ def grid_distance(px, py, cap, segments, wgrid, cell_start, cell_items):
 def cast_rays(origins, directions, limit, segments, wgrid, cell_start, cell_items):
     result = np.empty(origins.shape[0])
     for k in range(origins.shape[0]):
+        # start just beyond the limit: a hit at the limit counts, nothing further is looked for
         best = grid_ray(origins[k, 0], origins[k, 1], directions[k, 0], directions[k, 1],
-                        math.inf, segments, wgrid, cell_start, cell_items)
+                        np.nextafter(limit[k], math.inf), segments, wgrid, cell_start,
+                        cell_items)
         result[k] = best if best <= limit[k] else math.inf
     return result
 
@@ -391,6 +393,51 @@ def overlapping_robot(row, x, y, r, gap, pose, radius, r_max, rgrid, rhead, rnex
 
 
 @_jit
+def near_robots(row, x, y, r, cap, pose, radius, r_max, rgrid, rhead, rnext, rows, gaps):
+    """The robots (not ``row``) whose disc's gap to the disc (x, y, r) is below ``cap``:
+    into rows/gaps; returns their count."""
+    nx, ny, h = int(rgrid[3]), int(rgrid[4]), rgrid[2]
+    reach = r + r_max + cap
+    ix0, ix1 = _cell_range(x - reach, x + reach, rgrid[0], h, nx)
+    iy0, iy1 = _cell_range(y - reach, y + reach, rgrid[1], h, ny)
+    found = 0
+    for iy in range(iy0, iy1 + 1):
+        for ix in range(ix0, ix1 + 1):
+            j = rhead[iy * nx + ix]
+            while j >= 0:
+                if j != row:
+                    dx, dy = pose[j, 0] - x, pose[j, 1] - y
+                    gap = math.sqrt(dx * dx + dy * dy) - r - radius[j]
+                    if gap < cap:
+                        rows[found], gaps[found] = j, gap
+                        found += 1
+                j = rnext[j]
+    return found
+
+
+@_jit
+def robot_gap(row, x, y, r, cap, pose, radius, r_max, rgrid, rhead, rnext):
+    """The gap from the disc (x, y, r) to the nearest other robot's, or ``cap`` if none is
+    nearer (a lower bound of the free travel before touching one)."""
+    nx, ny, h = int(rgrid[3]), int(rgrid[4]), rgrid[2]
+    reach = r + r_max + cap
+    ix0, ix1 = _cell_range(x - reach, x + reach, rgrid[0], h, nx)
+    iy0, iy1 = _cell_range(y - reach, y + reach, rgrid[1], h, ny)
+    best = cap
+    for iy in range(iy0, iy1 + 1):
+        for ix in range(ix0, ix1 + 1):
+            j = rhead[iy * nx + ix]
+            while j >= 0:
+                if j != row:
+                    dx, dy = pose[j, 0] - x, pose[j, 1] - y
+                    gap = math.sqrt(dx * dx + dy * dy) - r - radius[j]
+                    if gap < best:
+                        best = gap
+                j = rnext[j]
+    return best
+
+
+@_jit
 def _segment_distance_sq(ax, ay, bx, by, px, py):
     ex, ey = bx - ax, by - ay
     rx, ry = px - ax, py - ay
@@ -461,34 +508,75 @@ def swept_hit(row, ax, ay, bx, by, r, bounds, segments, wgrid, cell_start, cell_
 
 # ---------------------------------------------------------------------- sensing
 @_jit
-def _cone_box(ox, oy, axis, half, reach):
-    """The bounding box of a cone (apex, axis angle, half angle, length)."""
+def _cone_box(ox, oy, ca, sa, edge_cos, edge_sin, half, reach):
+    """The bounding box of a cone: apex, axis (ca, sa), its right edge's offset from the axis
+    (edge_cos, edge_sin: the cosine and sine of -half), half angle, length. Padded."""
+    pad = 1e-9 * (1.0 + reach)
     if half >= 0.5 * math.pi:
-        return ox - reach, oy - reach, ox + reach, oy + reach
-    lo_x = hi_x = ox
-    lo_y = hi_y = oy
-    for q in range(6):
-        if q == 0:
-            a = axis - half
-        elif q == 1:
-            a = axis + half
-        else:
-            a = (q - 2) * 0.5 * math.pi
-            if abs(wrap(a - axis)) > half:
-                continue
-        x, y = ox + reach * math.cos(a), oy + reach * math.sin(a)
-        lo_x, hi_x, lo_y, hi_y = min(lo_x, x), max(hi_x, x), min(lo_y, y), max(hi_y, y)
-    return lo_x, lo_y, hi_x, hi_y
+        return ox - reach - pad, oy - reach - pad, ox + reach + pad, oy + reach + pad
+    rx, ry = ca * edge_cos - sa * edge_sin, sa * edge_cos + ca * edge_sin  # the two edges
+    lx, ly = ca * edge_cos + sa * edge_sin, sa * edge_cos - ca * edge_sin
+    lo_x, hi_x = min(0.0, rx, lx), max(0.0, rx, lx)
+    lo_y, hi_y = min(0.0, ry, ly), max(0.0, ry, ly)
+    # an axis direction between the edges (less than a half turn apart) is an extreme too
+    if rx * 0.0 - ry * 1.0 >= 0.0 and 1.0 * ly - 0.0 * lx >= 0.0:
+        hi_x = 1.0
+    if rx * 0.0 - ry * -1.0 >= 0.0 and -1.0 * ly - 0.0 * lx >= 0.0:
+        lo_x = -1.0
+    if rx * 1.0 - ry * 0.0 >= 0.0 and 0.0 * ly - 1.0 * lx >= 0.0:
+        hi_y = 1.0
+    if rx * -1.0 - ry * 0.0 >= 0.0 and 0.0 * ly + 1.0 * lx >= 0.0:
+        lo_y = -1.0
+    return (ox + reach * lo_x - pad, oy + reach * lo_y - pad, ox + reach * hi_x + pad,
+            oy + reach * hi_y + pad)
+
+
+ANGLE_MARGIN = 2e-5  # rad: beyond the error of bearing() (below 2e-6) and its rounding
 
 
 @_jit
-def sense(due, pose, s_robot, s_mount, s_rstart, s_rcount, r_angle, s_max, segments, wgrid,
-          cell_start, cell_items, interact, n_robots, radius, r_max, rgrid, rhead, rnext,
-          cand):
+def bearing(y, x):
+    """atan2(y, x) within 2e-6 rad, for the conservative spans below (a minimax polynomial
+    for atan on [0, 1], then the octant; twice as fast as math.atan2). (0, 0) gives NaN."""
+    ax, ay = abs(x), abs(y)
+    a = min(ax, ay) / max(ax, ay)
+    s = a * a
+    r = a * (0.99997726 + s * (-0.33262347 + s * (0.19354346 + s * (-0.11643287 + s * (
+        0.05265332 + s * -0.01172120)))))
+    if ay > ax:
+        r = 0.5 * math.pi - r
+    if x < 0.0:
+        r = math.pi - r
+    return -r if y < 0.0 else r
+
+
+@_jit
+def _ray_span(phi_lo, phi_hi, first_offset, spacing, count):
+    """The rays (indices, inclusive) whose offsets may lie in [phi_lo, phi_hi], one more
+    each side; (1, 0) for none."""
+    lo = max(0, int(math.ceil((phi_lo - ANGLE_MARGIN - first_offset) / spacing)) - 1)
+    hi = min(count - 1, int(math.floor((phi_hi + ANGLE_MARGIN - first_offset) / spacing)) + 1)
+    return lo, hi
+
+
+@_jit
+def sense(due, pose, s_robot, s_mount, s_rstart, s_rcount, r_angle, r_cos, r_sin, s_max,
+          segments, wgrid, cell_start, cell_items, seen, stamp, interact, n_robots, radius,
+          r_max, rgrid, rhead, rnext, cand, spans, dirs, dir_stamp):
     """The nearest hit within range over each due sensor's rays, from its mount on its
     robot (+inf when nothing is within the sensor's max range). With ``interact``, other
-    robots' discs are hit too (``cand``: scratch of n_robots rows)."""
+    robots' discs are hit too.
+
+    Per sensor, the segments in the grid cells under its cone are gathered once (each once:
+    ``seen``, stamped), and each is tried only with the rays that point at it (its bearing
+    span, with a margin), so a ray is cast only where something may be hit; each hit is the
+    formula of ``ray_segment`` as in the brute-force loop: the same minimum, bit for bit.
+    Bodies are hit by the same rays, turned from the cone's own (``r_cos``, ``r_sin``: the
+    offsets' cosines and sines), and only those in the cone are looked at. Scratch: ``cand`` (robot rows, 3), ``spans`` (segments, 3), ``dirs`` (MAX_RAYS, 2),
+    ``dir_stamp`` (MAX_RAYS); ``stamp`` a one-element counter.
+    """
     nearest = np.empty(due.shape[0])
+    h, nx, ny = wgrid[2], int(wgrid[3]), int(wgrid[4])
     for j in range(due.shape[0]):
         s = due[j]
         i = s_robot[s]
@@ -499,44 +587,89 @@ def sense(due, pose, s_robot, s_mount, s_rstart, s_rcount, r_angle, s_max, segme
         reach = s_max[s] * (1.0 + 1e-9) + 1e-9  # nothing further matters: it is no return
         best = reach
         first, count = s_rstart[s], s_rcount[s]
-        for q in range(first, first + count):
-            a = th + mt + r_angle[q]
-            best = grid_ray(ox, oy, math.cos(a), math.sin(a), best, segments, wgrid,
-                            cell_start, cell_items)
+        axis = th + mt
+        low, high = r_angle[first], r_angle[first + count - 1]
+        spacing = (high - low) / (count - 1)
+        stamp[0] += 1
+        mark = stamp[0]
+        ca, sa = math.cos(axis), math.sin(axis)
+        # other bodies first (cheap rays, turned from the cone's own): they may shorten the
+        # reach that the walls are then looked for in
         if interact and n_robots > 1:
-            found = _cone_robots(i, ox, oy, th + mt, r_angle[first], r_angle[first + count - 1],
-                                 best, pose, radius, r_max, rgrid, rhead, rnext, cand)
-            for q in range(first, first + count):
-                a = th + mt + r_angle[q]
-                dx, dy = math.cos(a), math.sin(a)
-                for k in range(found):
-                    fx, fy = ox - cand[k, 0], oy - cand[k, 1]
-                    b = fx * dx + fy * dy
-                    inside = fx * fx + fy * fy - cand[k, 2] * cand[k, 2]
-                    if inside <= 0.0:
-                        best = 0.0  # the sensor is within another body
-                        continue
+            found = _cone_robots(i, ox, oy, ca, sa, r_cos[first], r_sin[first],
+                                 max(abs(low), abs(high)), axis, low, spacing, count, best, pose,
+                                 radius, r_max, rgrid, rhead, rnext, cand, spans)
+            for k in range(found):
+                fx, fy, rj = ox - cand[k, 0], oy - cand[k, 1], cand[k, 2]
+                inside = fx * fx + fy * fy - rj * rj
+                if inside <= 0.0:
+                    best = 0.0  # the sensor is within another body
+                    continue
+                for q in range(spans[k, 1], spans[k, 2] + 1):
+                    oc, os = r_cos[first + q], r_sin[first + q]
+                    b = fx * (ca * oc - sa * os) + fy * (sa * oc + ca * os)
                     disc = b * b - inside
                     if disc < 0.0 or b > 0.0:
                         continue
                     t = -b - math.sqrt(disc)
                     if t < best:
                         best = t
+        # the walls, within what the bodies left
+        lo_x, lo_y, hi_x, hi_y = _cone_box(ox, oy, ca, sa, r_cos[first], r_sin[first],
+                                           max(abs(low), abs(high)), best)
+        pad = 1e-6 * h
+        ix0, ix1 = _cell_range(lo_x - pad, hi_x + pad, wgrid[0], h, nx)
+        iy0, iy1 = _cell_range(lo_y - pad, hi_y + pad, wgrid[1], h, ny)
+        limit_sq = (best * (1.0 + 1e-9)) ** 2
+        found = 0
+        for iy in range(iy0, iy1 + 1):
+            for ix in range(ix0, ix1 + 1):
+                cell = iy * nx + ix
+                for k in range(cell_start[cell], cell_start[cell + 1]):
+                    g = cell_items[k]
+                    if seen[g] == mark:
+                        continue
+                    seen[g] = mark
+                    near_sq = point_segment_sq(ox, oy, segments, g)
+                    if near_sq > limit_sq:
+                        continue
+                    lo, hi = 0, count - 1
+                    if near_sq > 1e-12:
+                        ux, uy = segments[g, 0] - ox, segments[g, 1] - oy
+                        vx, vy = segments[g, 2] - ox, segments[g, 3] - oy
+                        p1 = bearing(ca * uy - sa * ux, ca * ux + sa * uy)
+                        p2 = bearing(ca * vy - sa * vx, ca * vx + sa * vy)
+                        if abs(p1 - p2) < math.pi - ANGLE_MARGIN:  # else: it spans behind
+                            lo, hi = _ray_span(min(p1, p2), max(p1, p2), low, spacing, count)
+                    if lo <= hi:
+                        spans[found, 0], spans[found, 1], spans[found, 2] = g, lo, hi
+                        found += 1
+        for k in range(found):
+            g = spans[k, 0]
+            for q in range(spans[k, 1], spans[k, 2] + 1):
+                if dir_stamp[q] != mark:
+                    a = axis + r_angle[first + q]
+                    dirs[q, 0], dirs[q, 1] = math.cos(a), math.sin(a)
+                    dir_stamp[q] = mark
+                best = ray_segment(ox, oy, dirs[q, 0], dirs[q, 1], segments, g, best)
         nearest[j] = best if best < reach else math.inf
     return nearest
 
 
 @_jit
-def _cone_robots(row, ox, oy, axis, low, high, best, pose, radius, r_max, rgrid, rhead, rnext,
-                 cand):
-    """Robots (not ``row``) whose disc may meet the cone's rays before ``best``, into cand
-    (x, y, r); returns their count."""
-    half = max(abs(low), abs(high))
-    lo_x, lo_y, hi_x, hi_y = _cone_box(ox, oy, axis, half, best)
+def _cone_robots(row, ox, oy, ca, sa, edge_cos, edge_sin, half, axis, low, spacing, count,
+                 best, pose, radius, r_max, rgrid, rhead, rnext, cand, spans):
+    """Robots (not ``row``) whose disc may meet the cone's rays before ``best``: into cand
+    (x, y, r), their rays into spans[:, 1:]; returns their count. ``edge_cos``/``edge_sin``:
+    the first ray's offset (the right edge, -half)."""
+    lo_x, lo_y, hi_x, hi_y = _cone_box(ox, oy, ca, sa, edge_cos, edge_sin, half, best)
     h, nx, ny = rgrid[2], int(rgrid[3]), int(rgrid[4])
     ix0, ix1 = _cell_range(lo_x - r_max, hi_x + r_max, rgrid[0], h, nx)
     iy0, iy1 = _cell_range(lo_y - r_max, hi_y + r_max, rgrid[1], h, ny)
-    ca, sa = math.cos(axis), math.sin(axis)
+    # the cone's edges: right (offset -half) and left (+half, its mirror image)
+    rx, ry = ca * edge_cos - sa * edge_sin, sa * edge_cos + ca * edge_sin
+    lx, ly = ca * edge_cos + sa * edge_sin, sa * edge_cos - ca * edge_sin
+    wedge = half < 0.5 * math.pi
     found = 0
     for iy in range(iy0, iy1 + 1):
         for ix in range(ix0, ix1 + 1):
@@ -544,17 +677,25 @@ def _cone_robots(row, ox, oy, axis, low, high, best, pose, radius, r_max, rgrid,
             while j >= 0:
                 if j != row:
                     qx, qy = pose[j, 0] - ox, pose[j, 1] - oy
-                    dist = math.sqrt(qx * qx + qy * qy)
                     rj = radius[j]
+                    margin = rj + 1e-9
+                    if wedge and (ca * qx + sa * qy < -margin or rx * qy - ry * qx < -margin
+                                  or qx * ly - qy * lx < -margin):
+                        j = rnext[j]
+                        continue  # beside or behind the cone
+                    dist = math.sqrt(qx * qx + qy * qy)
                     if dist - rj < best:
-                        near = dist <= rj
-                        if not near:
-                            bearing = math.atan2(ca * qy - sa * qx, ca * qx + sa * qy)
-                            spread = math.asin(min(1.0, rj / dist)) + 1e-9
-                            near = low - spread <= bearing <= high + spread
-                        if near:
+                        lo, hi = 0, count - 1
+                        if dist > rj + 1e-9:
+                            toward = bearing(ca * qy - sa * qx, ca * qx + sa * qy)
+                            # tan(asin(r / d)) bounds the disc's half angle (and is cheaper)
+                            spread = rj / math.sqrt(dist * dist - rj * rj)
+                            lo, hi = _ray_span(toward - spread, toward + spread, low, spacing,
+                                               count)
+                        if lo <= hi:
                             cand[found, 0], cand[found, 1], cand[found, 2] = pose[j, 0], \
                                 pose[j, 1], rj
+                            spans[found, 1], spans[found, 2] = lo, hi
                             found += 1
                 j = rnext[j]
     return found
@@ -565,6 +706,13 @@ def _cone_robots(row, ox, oy, axis, low, high, best, pose, radius, r_max, rgrid,
 def _inside(x, y, r, bounds):
     return (x - r >= bounds[0]) and (x + r <= bounds[2]) and (y - r >= bounds[1]) and \
         (y + r <= bounds[3])
+
+
+@_jit
+def stuck_at(i, pose, anchor):
+    """Whether the robot's anchor is its pose, bit for bit."""
+    return anchor[i, 0] == pose[i, 0] and anchor[i, 1] == pose[i, 1] and \
+        anchor[i, 2] == pose[i, 2]
 
 
 @_jit
@@ -589,21 +737,27 @@ def cmd_timeout(n, cmd, cmd_time, applied, anchor, anchor_tick, pose, ticks, tim
 @_jit
 def move_bodies(n, pose, anchor, anchor_tick, applied, radius, clearance, blocked, distance,
                 vel, serial, touch, segments, wgrid, cell_start, cell_items, horizon, bounds,
-                interact, r_max, rgrid, rhead, rnext, rprev, rcell, start, batch, tick_dt,
-                active, ev_row, ev_tick, ev_hit, ev_x, ev_y):
+                interact, r_max, rgrid, rhead, rnext, rprev, rcell, rclear, gap_cap, stuck,
+                stuck_vw, start, batch, tick_dt, active, ev_row, ev_tick, ev_hit, ev_x, ev_y):
     """Move every robot through ``batch`` ticks from tick ``start`` (arrays updated in place);
     returns the number of collision events written to ev_* (robot row, tick, what it hit:
     -1 a wall or the arena's edge, else the other robot's row; where the robot is).
 
     A robot's pose is integrated from its anchor (where its velocity began). A robot whose
-    clearance (a lower bound of its distance to any wall) exceeds the batch's path, and that
-    no other robot can reach in the batch, skips the geometry (conservative advancement).
+    clearance (a lower bound of its distance to any wall) exceeds the batch's path, and whose
+    ``rclear`` (a lower bound of its gap to any other robot, looked up again only when it
+    runs out) exceeds what it and the fastest robot can travel in the batch, skips the
+    geometry (conservative advancement).
     The others are checked tick by tick, all of them in row order within a tick (so that
     robots see each other's current positions): at every tick, and every half radius for
     fast ones (at most MAX_PIECES points a tick; a faster body is checked as swept discs).
     A move that would collide leaves the robot at its last free pose, blocked; a new bump
     (not a held push) is an event, and one robot bumping into another is an event for both.
     ``vel`` gets the velocities applied over the batch (zero for a blocked robot).
+
+    ``stuck[i]``: the robot's first sample from its pose, one tick ahead, hit a wall, with
+    the velocity ``stuck_vw[i]``: while it has that velocity from that pose, the sample would
+    be computed again bit for bit (walls stay), so it stays blocked without the geometry.
     """
     end = start + batch
     crowd = interact and n > 1
@@ -613,6 +767,7 @@ def move_bodies(n, pose, anchor, anchor_tick, applied, radius, clearance, blocke
             fastest = max(fastest, abs(applied[i, 0]))
     reach_all = fastest * batch * tick_dt
     n_active = 0
+    checks = np.zeros(n, np.int64)
     for i in range(n):
         v, w = applied[i, 0], applied[i, 1]
         vel[i, 0], vel[i, 1] = v, w
@@ -621,13 +776,22 @@ def move_bodies(n, pose, anchor, anchor_tick, applied, radius, clearance, blocke
             anchor[i, 0], anchor[i, 1], anchor[i, 2] = pose[i, 0], pose[i, 1], pose[i, 2]
             anchor_tick[i] = end
             continue
+        if stuck[i] and blocked[i] and anchor_tick[i] == start and stuck_vw[i, 0] == v and \
+                stuck_vw[i, 1] == w and stuck_at(i, pose, anchor):
+            vel[i, 0], vel[i, 1] = 0.0, 0.0  # pushing on at the same wall: still blocked
+            anchor_tick[i] = end
+            continue
+        stuck[i] = False
         path = abs(v) * batch * tick_dt
-        free = clearance[i] > path + 1e-9
-        if free and crowd:
-            free = overlapping_robot(i, pose[i, 0], pose[i, 1], radius[i],
-                                     path + reach_all + 1e-9, pose, radius, r_max, rgrid, rhead,
-                                     rnext) < 0
-        if free:
+        walls_free = clearance[i] > path + 1e-9
+        robots_free = True
+        if crowd:
+            need = path + reach_all + 1e-9
+            if rclear[i] <= need:
+                rclear[i] = robot_gap(i, pose[i, 0], pose[i, 1], radius[i], gap_cap, pose,
+                                      radius, r_max, rgrid, rhead, rnext)
+            robots_free = rclear[i] > need
+        if walls_free and robots_free:
             pose[i, 0], pose[i, 1], pose[i, 2] = arc(anchor[i, 0], anchor[i, 1], anchor[i, 2],
                                                      v, w, (end - anchor_tick[i]) * tick_dt)
             clearance[i] -= path
@@ -640,6 +804,8 @@ def move_bodies(n, pose, anchor, anchor_tick, applied, radius, clearance, blocke
             continue
         active[n_active] = i
         n_active += 1
+        # what this robot must be checked against, tick by tick (walls: 2, robots: 4)
+        checks[n_active - 1] = (0 if walls_free else 2) + (0 if robots_free else 4)
     events = 0
     # per active robot: 0 moving, 1 done; free ticks so far; the clearance at the last one
     done = np.zeros(n_active, np.bool_)
@@ -678,11 +844,13 @@ def move_bodies(n, pose, anchor, anchor_tick, applied, radius, clearance, blocke
                     clear = 0.0
                     px, py = x, y
                 else:
-                    clear = grid_distance(x, y, r + horizon, segments, wgrid, cell_start,
-                                          cell_items)
-                    if clear <= r or not _inside(x, y, r, bounds):
-                        hit = -1
-                    elif crowd:
+                    clear = math.inf
+                    if checks[a] & 2:
+                        clear = grid_distance(x, y, r + horizon, segments, wgrid, cell_start,
+                                              cell_items)
+                        if clear <= r or not _inside(x, y, r, bounds):
+                            hit = -1
+                    if hit == NO_HIT and checks[a] & 4:
                         j = overlapping_robot(i, x, y, r, 0.0, pose, radius, r_max, rgrid,
                                               rhead, rnext)
                         if j >= 0:
@@ -716,7 +884,19 @@ def move_bodies(n, pose, anchor, anchor_tick, applied, radius, clearance, blocke
                     ev_x[events], ev_y[events] = pose[hit, 0], pose[hit, 1]
                     events += 1
             blocked[i] = True
-            clearance[i] = 0.0
+            if hit < 0:
+                clearance[i] = 0.0
+                # the first sample, one tick from the anchor at the pose: it will be again
+                stuck[i] = moved == 0 and pieces == 1 and not swept and at == start and \
+                    stuck_at(i, pose, anchor)
+                stuck_vw[i, 0], stuck_vw[i, 1] = v, w
+            elif moved > 0:  # stopped by a robot: the walls' bound at the new pose
+                if checks[a] & 2:
+                    edge = min(pose[i, 0] - bounds[0], bounds[2] - pose[i, 0],
+                               pose[i, 1] - bounds[1], bounds[3] - pose[i, 1])
+                    clearance[i] = min(last_clear[a], edge) - r
+                else:
+                    clearance[i] -= step * moved
             anchor[i, 0], anchor[i, 1], anchor[i, 2] = pose[i, 0], pose[i, 1], pose[i, 2]
             anchor_tick[i] = end
     for a in range(n_active):
@@ -724,11 +904,17 @@ def move_bodies(n, pose, anchor, anchor_tick, applied, radius, clearance, blocke
             continue
         i = active[a]
         r = radius[i]
-        edge = min(pose[i, 0] - bounds[0], bounds[2] - pose[i, 0],
-                   pose[i, 1] - bounds[1], bounds[3] - pose[i, 1])
-        clearance[i] = min(last_clear[a], edge) - r
+        if checks[a] & 2:
+            edge = min(pose[i, 0] - bounds[0], bounds[2] - pose[i, 0],
+                       pose[i, 1] - bounds[1], bounds[3] - pose[i, 1])
+            clearance[i] = min(last_clear[a], edge) - r
+        else:  # walls were not in reach: as for a free robot
+            clearance[i] -= abs(applied[i, 0]) * batch * tick_dt
         distance[i] += abs(applied[i, 0]) * tick_dt * batch
         blocked[i] = False
+    if crowd:  # every gap may have shrunk by what both ends could travel
+        for i in range(n):
+            rclear[i] -= abs(applied[i, 0]) * batch * tick_dt + reach_all
     return events
 
 
