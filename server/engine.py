@@ -980,7 +980,7 @@ class World:
         must leave it equal)."""
         n, ns = self._n, self._ns
         state = {name: getattr(self, name)[:n].copy() for name in _ROBOT_TABLES
-                 if name not in ("_active", "_cand", "_rnext", "_rprev")}
+                 if name not in ("_active", "_cand", "_gaps", "_rnext", "_rprev")}
         state.update({name: getattr(self, name)[:ns].copy() for name in _SENSOR_TABLES})
         state.update(
             rhead=self._rhead.copy(), links=self._links(), ids=list(self._ids),
