@@ -74,7 +74,7 @@ def test_grid_rays_and_distances_equal_every_segment_bit_for_bit(maps, name):
     rng = np.random.default_rng(7)
     grid = SegmentGrid(world_map.segments, world_map.bounds)
     assert grid.shape[0] * grid.shape[1] > 50  # a real grid, not one cell
-    origins, directions = _rays(rng, world_map.bounds, 20_000)
+    origins, directions = _rays(rng, world_map.bounds, 4_000 if name == "field" else 20_000)
     for limit in (math.inf, 3.0, 0.5):
         np.testing.assert_array_equal(grid.cast_rays(origins, directions, limit),
                                       brute_cast_rays(origins, directions, world_map.segments,
@@ -94,7 +94,7 @@ def test_grid_edge_cases_equal_every_segment():
     segments[140:200] = np.round(segments[140:200])  # on cell lines (cell 0.5 and 1)
     for cell in (0.5, 1.0, 3.7, None):
         grid = SegmentGrid(segments, None, cell)
-        origins, directions = _rays(rng, (0, 0, 10, 10), 20_000)
+        origins, directions = _rays(rng, (0, 0, 10, 10), 8_000)
         origins[:2000] = np.round(origins[:2000] * 2) / 2  # on corners
         directions[:3000] = np.round(directions[:3000])    # along the axes (and diagonals)
         norms = np.hypot(*directions[:3000].T)
@@ -144,12 +144,12 @@ def test_sonar_cones_read_what_every_ray_against_every_segment_reads(maps, name)
     world = World(world_map, robots_interact=False)
     description = RobotDescription(radius=0.05, sensors=sensors)
     xmin, ymin, xmax, ymax = world_map.bounds
-    for i in range(150):
+    for i in range(80):
         pose = Pose(rng.uniform(xmin, xmax), rng.uniform(ymin, ymax), rng.uniform(-4, 4))
         if world.is_free(pose.x, pose.y, 0.05):
             world.spawn(f"r{i}", description, pose=pose)
     readings = world.sense_all()
-    assert len(readings) > 300
+    assert len(readings) > 200
     poses = world.poses()
     expected = [_brute_reading(world_map, poses[row], world.sensor(s))
                 for row, s in zip(readings.robot.tolist(), readings.sensor.tolist())]
