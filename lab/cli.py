@@ -23,6 +23,7 @@ COMMANDS = {
     "eval": ("lab.eval", "measure the wall follower over many random starts"),
     "map": ("lab.map_tools", "inspect and convert maps"),
     "router": ("lab.router", "run a plain Zenoh router (for sites without zenohd)"),
+    "bench": ("lab.bench", "measure this machine: wallsim bench engine [--json OUT]"),
 }
 
 

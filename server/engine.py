@@ -338,7 +338,7 @@ _ROBOT_TABLES = {
     "_rnext": ((), np.int64), "_rprev": ((), np.int64), "_rcell": ((), np.int64),  # grid
     "_rclear": ((), np.float64),      # lower bound of the gap to any other robot
     "_stuck": ((), np.bool_), "_stuck_vw": ((2,), np.float64),  # see kernels.move_bodies
-    "_active": ((), np.int64), "_cand": ((3,), np.float64), "_gaps": ((), np.float64),
+    "_active": ((), np.int64), "_cand": ((5,), np.float64), "_gaps": ((), np.float64),
 }  # the last three: the kernels' scratch
 _EVENT_TABLES = {"_ev_row": np.int64, "_ev_tick": np.int64, "_ev_hit": np.int64,
                  "_ev_x": np.float64, "_ev_y": np.float64}  # two per robot row

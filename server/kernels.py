@@ -597,15 +597,20 @@ def sense(due, pose, s_robot, s_mount, s_rstart, s_rcount, r_angle, r_cos, r_sin
         # reach that the walls are then looked for in
         if interact and n_robots > 1:
             found = _cone_robots(i, ox, oy, ca, sa, r_cos[first], r_sin[first],
-                                 max(abs(low), abs(high)), axis, low, spacing, count, best, pose,
-                                 radius, r_max, rgrid, rhead, rnext, cand, spans)
-            for k in range(found):
-                fx, fy, rj = ox - cand[k, 0], oy - cand[k, 1], cand[k, 2]
+                                 max(abs(low), abs(high)), best, pose, radius, r_max, rgrid,
+                                 rhead, rnext, cand)
+            for k in range(found):  # nearest first: the rest may be beyond the best hit
+                if cand[k, 3] >= best:
+                    break
+                fx, fy, rj, dist = ox - cand[k, 0], oy - cand[k, 1], cand[k, 2], cand[k, 4]
                 inside = fx * fx + fy * fy - rj * rj
-                if inside <= 0.0:
+                if inside <= 0.0 or dist <= rj + 1e-9:
                     best = 0.0  # the sensor is within another body
-                    continue
-                for q in range(spans[k, 1], spans[k, 2] + 1):
+                    break
+                toward = bearing(-(ca * fy - sa * fx), -(ca * fx + sa * fy))
+                spread = rj / math.sqrt(inside)  # tan(asin(r / d)) bounds the half angle
+                lo, hi = _ray_span(toward - spread, toward + spread, low, spacing, count)
+                for q in range(lo, hi + 1):
                     oc, os = r_cos[first + q], r_sin[first + q]
                     b = fx * (ca * oc - sa * os) + fy * (sa * oc + ca * os)
                     disc = b * b - inside
@@ -657,11 +662,11 @@ def sense(due, pose, s_robot, s_mount, s_rstart, s_rcount, r_angle, r_cos, r_sin
 
 
 @_jit
-def _cone_robots(row, ox, oy, ca, sa, edge_cos, edge_sin, half, axis, low, spacing, count,
-                 best, pose, radius, r_max, rgrid, rhead, rnext, cand, spans):
+def _cone_robots(row, ox, oy, ca, sa, edge_cos, edge_sin, half, best, pose, radius, r_max,
+                 rgrid, rhead, rnext, cand):
     """Robots (not ``row``) whose disc may meet the cone's rays before ``best``: into cand
-    (x, y, r), their rays into spans[:, 1:]; returns their count. ``edge_cos``/``edge_sin``:
-    the first ray's offset (the right edge, -half)."""
+    (x, y, r, the gap to it, its centre's distance), nearest gap first; returns their
+    count. ``edge_cos``/``edge_sin``: the first ray's offset (the right edge, -half)."""
     lo_x, lo_y, hi_x, hi_y = _cone_box(ox, oy, ca, sa, edge_cos, edge_sin, half, best)
     h, nx, ny = rgrid[2], int(rgrid[3]), int(rgrid[4])
     ix0, ix1 = _cell_range(lo_x - r_max, hi_x + r_max, rgrid[0], h, nx)
@@ -679,23 +684,18 @@ def _cone_robots(row, ox, oy, ca, sa, edge_cos, edge_sin, half, axis, low, spaci
                     qx, qy = pose[j, 0] - ox, pose[j, 1] - oy
                     rj = radius[j]
                     margin = rj + 1e-9
-                    if wedge and (ca * qx + sa * qy < -margin or rx * qy - ry * qx < -margin
-                                  or qx * ly - qy * lx < -margin):
-                        j = rnext[j]
-                        continue  # beside or behind the cone
-                    dist = math.sqrt(qx * qx + qy * qy)
-                    if dist - rj < best:
-                        lo, hi = 0, count - 1
-                        if dist > rj + 1e-9:
-                            toward = bearing(ca * qy - sa * qx, ca * qx + sa * qy)
-                            # tan(asin(r / d)) bounds the disc's half angle (and is cheaper)
-                            spread = rj / math.sqrt(dist * dist - rj * rj)
-                            lo, hi = _ray_span(toward - spread, toward + spread, low, spacing,
-                                               count)
-                        if lo <= hi:
-                            cand[found, 0], cand[found, 1], cand[found, 2] = pose[j, 0], \
-                                pose[j, 1], rj
-                            spans[found, 1], spans[found, 2] = lo, hi
+                    if not (wedge and (ca * qx + sa * qy < -margin or rx * qy - ry * qx < -margin
+                                       or qx * ly - qy * lx < -margin)):  # not beside, behind
+                        dist = math.sqrt(qx * qx + qy * qy)
+                        gap = dist - rj
+                        if gap < best:
+                            k = found  # insertion by gap
+                            while k > 0 and cand[k - 1, 3] > gap:
+                                for c in range(5):
+                                    cand[k, c] = cand[k - 1, c]
+                                k -= 1
+                            cand[k, 0], cand[k, 1], cand[k, 2] = pose[j, 0], pose[j, 1], rj
+                            cand[k, 3], cand[k, 4] = gap, dist
                             found += 1
                 j = rnext[j]
     return found

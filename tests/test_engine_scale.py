@@ -187,6 +187,59 @@ def test_a_sonar_sees_another_robot_and_a_ghost_sees_through_it():
     assert ghosts.is_free(0.0, 0.0, 0.2) and not world.is_free(0.0, 0.0, 0.2)
 
 
+def _reference_with_bodies(world: World, row: int, s: int) -> float:
+    """A reading by every ray against every segment (exact directions, the engine's old
+    loop) and every other body (directions turned from the cone's, as the engine does)."""
+    sensor = world.sensor(s)
+    poses, radius = world.poses(), world._radius[:len(world)]
+    x, y, th = poses[row]
+    c, si = math.cos(th), math.sin(th)
+    ox = x + c * sensor.pose.x - si * sensor.pose.y
+    oy = y + si * sensor.pose.x + c * sensor.pose.y
+    reach = sensor.max_range * (1.0 + 1e-9) + 1e-9
+    best = reach
+    offsets = ray_offsets(sensor)
+    for offset in offsets:
+        a = th + sensor.pose.theta + offset
+        best = kernels.ray_distance(ox, oy, math.cos(a), math.sin(a), world.map.segments, best)
+    axis = th + sensor.pose.theta
+    ca, sa = math.cos(axis), math.sin(axis)
+    dx = ca * np.cos(offsets) - sa * np.sin(offsets)
+    dy = sa * np.cos(offsets) + ca * np.sin(offsets)
+    others = np.arange(len(world)) != row
+    fx, fy = ox - poses[others, 0], oy - poses[others, 1]
+    inside = fx * fx + fy * fy - radius[others] ** 2
+    if (inside <= 0).any():
+        best = 0.0
+    b = fx[:, None] * dx[None, :] + fy[:, None] * dy[None, :]
+    disc = b * b - inside[:, None]
+    with np.errstate(invalid="ignore"):
+        t = np.where((disc >= 0) & (b <= 0), -b - np.sqrt(disc), np.inf)
+    best = min(best, float(t.min(initial=np.inf)))
+    value = best if best < reach else math.inf
+    return math.inf if value > sensor.max_range else -math.inf if value < sensor.min_range \
+        else value
+
+
+def test_sonars_in_a_crowd_read_the_nearest_body_or_wall():
+    world_map = load_map(MAPS / "dd.yaml")
+    world = World(world_map, seed=8)
+    rng = np.random.default_rng(8)
+    for i in range(120):
+        radius = float(rng.choice([0.1, 0.2, 0.35]))
+        description = msgspec.structs.replace(load_description(), radius=radius)
+        world.spawn(f"r{i}", description, region=Region(x=(0.5, 13.5), y=(0.5, 23.5)))
+    readings = world.sense_all()
+    expected = [_reference_with_bodies(world, row, s)
+                for row, s in zip(readings.robot.tolist(), readings.sensor.tolist())]
+    np.testing.assert_array_equal(readings.range, expected)
+    ghosts = World(world_map, seed=8, robots_interact=False)
+    for robot_id, pose in zip(world.robot_ids, world.poses()):
+        ghosts.spawn(robot_id, world.description(robot_id), pose=Pose(*pose))
+    seen_through = ghosts.sense_all().range
+    assert (readings.range < seen_through).sum() > 30  # bodies were in the way
+
+
 def test_driving_into_a_robot_stops_at_the_last_free_pose_and_is_one_collision_for_both():
     world = _pair(interact=True, gap=1.0, description=BARE)
     world.command("a", 0.5, 0.0)
@@ -615,3 +668,19 @@ def test_outputs_publish_each_reading_on_its_key_and_collisions_with_what_was_hi
     bumps = {key: decode(data, Collision) for key, data in sent if key.endswith("/collision")}
     assert {key: (m.hit, m.count) for key, m in bumps.items()} == {
         "wallsim/robots/a/collision": ("b", 1), "wallsim/robots/b/collision": ("a", 1)}
+
+
+@pytest.mark.system
+def test_wallsim_bench_engine_quick_writes_every_section(tmp_path):
+    import json
+
+    from support import run_wallsim
+
+    out = tmp_path / "engine.json"
+    run = run_wallsim("bench", "engine", "--quick", "--json", str(out), timeout=300)
+    assert run.returncode == 0, run.stderr
+    report = json.loads(out.read_text())
+    assert {"environment", "scale", "spawn", "memory", "cost_per_robot", "goals"} <= set(report)
+    assert {(r["map"], r["robots"]) for r in report["scale"]} >= {("dd", 1), ("field", 100)}
+    assert all(r["rtf"] > 0 and r["placed"] == r["robots"] for r in report["scale"])
+    assert "| goal | figure | met |" in run.stdout
