@@ -405,7 +405,9 @@ class World:
         self._r_sensors: list[list[int]] = []  # each robot's sensor rows
         self._s_desc: list[SensorDescription] = []
         self._noise_rngs: dict[str, np.random.Generator] = {}  # made when first needed
-        self._n_noisy = 0
+        self._n_noisy = 0          # robots with kinematic noise
+        self._n_noisy_sensors = 0  # sensors with range noise
+        self._next_due = None      # when the next sensor falls due (None: to be found)
         self._r_max = 0.0
         self._cones = _Cones()
         capacity = 16
@@ -559,7 +561,8 @@ class World:
         """Build the body in the tables, all or nothing: each step can be undone, and the
         rows are written beyond the live ones until the last step makes them live."""
         row, first, k = self._n, self._ns, len(description.sensors)
-        counters = (self._n, self._ns, self._next_serial, self._n_noisy, self._r_max)
+        counters = (self._n, self._ns, self._next_serial, self._n_noisy, self._r_max,
+                    self._n_noisy_sensors, self._next_due)
         cell = kernels.robot_cell(pose.x, pose.y, self._rgrid)
         mark = self._cones.mark(body.cones)
         undo = [lambda: self._cones.restore(mark)]
@@ -667,6 +670,8 @@ class World:
         self._n, self._ns = row + 1, first + k
         self._next_serial += 1
         self._n_noisy += body.noisy
+        self._n_noisy_sensors += int((body.noise > 0).sum())
+        self._next_due = None
         self._r_max = max(self._r_max, body.radius)
         self._rclear[near] = np.minimum(self._rclear[near], gaps)
 
@@ -679,7 +684,8 @@ class World:
         for table, length in ((self._ids, row), (self._descriptions, row), (self._seeds, row),
                               (self._r_sensors, row), (self._s_desc, first)):
             del table[length:]
-        self._n, self._ns, self._next_serial, self._n_noisy, self._r_max = counters
+        (self._n, self._ns, self._next_serial, self._n_noisy, self._r_max,
+         self._n_noisy_sensors, self._next_due) = counters
 
     def remove(self, robot_id: str) -> None:
         """Delete a body. The last robot row moves into its row (and the last sensor rows
@@ -719,6 +725,8 @@ class World:
 
     def _remove_sensor(self, s: int) -> None:
         last = self._ns - 1
+        self._n_noisy_sensors -= bool(self._s_noise[s] > 0)
+        self._next_due = None
         self._cones.release([int(self._s_cone[s])])
         if s != last:
             for name in _SENSOR_TABLES:
@@ -791,7 +799,11 @@ class World:
         and a robot's pose is always integrated from the pose where its current command
         began: one ``step(0.1)`` and five ``step(0.02)`` give bit-identical results.
         """
-        if not (_finite(dt) and dt >= 0):
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise ValueError(f"dt must be a finite number >= 0, got {dt!r}") from None
+        if not (math.isfinite(dt) and dt >= 0):
             raise ValueError(f"dt must be a finite number >= 0, got {dt!r}")
         result = StepResult(self.sim_time)
         self._pending += dt
@@ -815,11 +827,18 @@ class World:
         numbers and generators are untouched."""
         return self._sense(np.arange(self._ns, dtype=np.int64), advance=False)
 
+    def _due_time(self) -> float:
+        """When the next sensor falls due (+inf without sensors); kept until it changes."""
+        if self._next_due is None:
+            self._next_due = float(self._s_next[:self._ns].min(initial=math.inf))
+        return self._next_due
+
     def _ticks_to_next_event(self) -> int:
         """Ticks until (and including) the next one at which a sensor falls due."""
-        if self._ns == 0:
+        due = self._due_time()
+        if due == math.inf:
             return MAX_BATCH
-        due_tick = math.ceil(float(self._s_next[:self._ns].min()) / self.tick_dt - 1e-6)
+        due_tick = math.ceil(due / self.tick_dt - 1e-6)
         return max(1, min(MAX_BATCH, due_tick - self._ticks))
 
     def _advance(self, batch: int, result: StepResult, parts: list[Readings]) -> int:
@@ -833,10 +852,9 @@ class World:
             self._move_bodies(batch, result)
         else:
             self._ticks += batch
-        if self._ns:
+        if self._ns and self._due_time() <= self.sim_time + _EPS:
             due = np.flatnonzero(self._s_next[:self._ns] <= self.sim_time + _EPS)
-            if len(due):
-                parts.append(self._sense(due, advance=True))
+            parts.append(self._sense(due, advance=True))
         return batch
 
     def _apply_cmd_timeout(self, batch: int) -> int:
@@ -914,21 +932,17 @@ class World:
                                self.robots_interact, self._n, self._radius, self._r_max,
                                self._rgrid, self._rhead, self._rnext, self._cand,
                                self._seg_spans, self._dirs, self._dir_stamp)
-        if advance:
+        if advance and self._n_noisy_sensors:
             noisy = np.flatnonzero((self._s_noise[sensor_ids] > 0) & np.isfinite(values))
             for i in noisy.tolist():
                 s = sensor_ids[i]
                 rng = self._noise_rng(int(self._s_robot[s]))
                 values[i] += rng.normal(0.0, self._s_noise[s])
-        seqs = np.empty(len(sensor_ids), np.int64)
-        speaks = np.empty(len(sensor_ids), np.bool_)
-        kernels.finish_readings(values, sensor_ids, self._s_min, self._s_max, self._s_seq,
-                                self._s_next, self._s_period, self._s_silent_at, now, _EPS,
-                                advance, seqs, speaks)
-        if not speaks.all():
-            sensor_ids, seqs, values = sensor_ids[speaks], seqs[speaks], values[speaks]
-        return Readings(self._s_robot[sensor_ids], sensor_ids, self._s_slot[sensor_ids], seqs,
-                        np.full(len(sensor_ids), now), values)
+        if advance:
+            self._next_due = None  # the schedule moves on
+        return Readings(*kernels.finish_readings(
+            values, sensor_ids, self._s_robot, self._s_slot, self._s_min, self._s_max,
+            self._s_seq, self._s_next, self._s_period, self._s_silent_at, now, _EPS, advance))
 
     # ------------------------------------------------------------------ geometry
     def _free_at(self, x: float, y: float, radius: float, row: int) -> int:
@@ -989,7 +1003,8 @@ class World:
             s_desc=[id(d) for d in self._s_desc],
             noise_rngs=sorted(self._noise_rngs), counters=(
                 self._n, self._ns, self._ticks, self._pending, self._next_serial,
-                self._n_noisy, self._r_max),
+                self._n_noisy, self._r_max, self._n_noisy_sensors),
+            due=float(self._s_next[:ns].min(initial=math.inf)),
             rng=self._rng.bit_generator.state, cones=self._cones.snapshot())
         return state
 

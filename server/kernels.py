@@ -919,20 +919,35 @@ def move_bodies(n, pose, anchor, anchor_tick, applied, radius, clearance, blocke
 
 
 @_jit
-def finish_readings(values, due, s_min, s_max, s_seq, s_next, s_period, s_silent_at, now,
-                    eps, advance, seqs, speaks):
-    """REP-117 classification, sequence numbers, the next due time, silence; in place."""
+def finish_readings(values, due, s_robot, s_slot, s_min, s_max, s_seq, s_next, s_period,
+                    s_silent_at, now, eps, advance):
+    """REP-117 classification, sequence numbers, the next due time, silence (in place);
+    returns the readings of the sensors that speak: robot rows, sensor rows, slots,
+    sequence numbers, stamps, ranges."""
+    count = 0
+    for j in range(due.shape[0]):
+        count += s_silent_at[due[j]] > now + eps  # a silent sensor keeps its schedule only
+    robot = np.empty(count, np.int64)
+    sensor = np.empty(count, np.int64)
+    slot = np.empty(count, np.int64)
+    seq = np.empty(count, np.int64)
+    stamp = np.full(count, now)
+    value = np.empty(count)
+    k = 0
     for j in range(due.shape[0]):
         s = due[j]
-        value = values[j]
-        if value > s_max[s]:
-            values[j] = math.inf
-        elif value < s_min[s]:
-            values[j] = -math.inf
-        seqs[j] = s_seq[s]
-        speaks[j] = s_silent_at[s] > now + eps  # a silent sensor keeps its schedule only
+        v = values[j]
+        if v > s_max[s]:
+            v = math.inf
+        elif v < s_min[s]:
+            v = -math.inf
+        if s_silent_at[s] > now + eps:
+            robot[k], sensor[k], slot[k], seq[k], value[k] = s_robot[s], s, s_slot[s], \
+                s_seq[s], v
+            k += 1
         if advance:
             s_seq[s] += 1
             nxt = s_next[s] + s_period[s]
             # a sensor never fires twice in one tick, even after a long step
             s_next[s] = now + s_period[s] if nxt <= now + eps else nxt
+    return robot, sensor, slot, seq, stamp, value
