@@ -48,6 +48,7 @@ MAX_RAYS = 1024       # rays in one sonar cone
 MAX_BATCH = 1_000_000  # ticks in one batch (a step of more ticks takes several)
 ROBOT_CELL = 0.5      # m: the robot grid's cell
 GAP_HORIZON = 0.25    # m: how far a look for other robots goes
+NEAR_BODIES, CONE_AREA, CROWD = 1.0, 2.4, 2.0  # see World._near_first
 MAX_ROBOT_CELLS = 1 << 20
 _EPS = 1e-9
 
@@ -929,7 +930,8 @@ class World:
                                self._s_rstart, self._s_rcount, self._cones.angles,
                                self._cones.cos, self._cones.sin, self._s_max,
                                *self._wall_arrays, self._seen, self._stamp,
-                               self.robots_interact, self._n, self._radius, self._r_max,
+                               self.robots_interact, self._n, self._radius,
+                               self._near_first(), self._r_max,
                                self._rgrid, self._rhead, self._rnext, self._cand,
                                self._seg_spans, self._dirs, self._dir_stamp)
         if advance and self._n_noisy_sensors:
@@ -943,6 +945,13 @@ class World:
         return Readings(*kernels.finish_readings(
             values, sensor_ids, self._s_robot, self._s_slot, self._s_min, self._s_max,
             self._s_seq, self._s_next, self._s_period, self._s_silent_at, now, _EPS, advance))
+
+    def _near_first(self) -> float:
+        """How far a sonar looks for bodies before looking further: 1 m in a crowd (more
+        than CROWD bodies in a default cone's area, on average), else its whole range."""
+        xmin, ymin, xmax, ymax = self.map.bounds
+        crowded = self._n * CONE_AREA > CROWD * (xmax - xmin) * (ymax - ymin)
+        return NEAR_BODIES if crowded else math.inf
 
     # ------------------------------------------------------------------ geometry
     def _free_at(self, x: float, y: float, radius: float, row: int) -> int:

@@ -562,7 +562,7 @@ def _ray_span(phi_lo, phi_hi, first_offset, spacing, count):
 @_jit
 def sense(due, pose, s_robot, s_mount, s_rstart, s_rcount, r_angle, r_cos, r_sin, s_max,
           segments, wgrid, cell_start, cell_items, seen, stamp, interact, n_robots, radius,
-          r_max, rgrid, rhead, rnext, cand, spans, dirs, dir_stamp):
+          near_first, r_max, rgrid, rhead, rnext, cand, spans, dirs, dir_stamp):
     """The nearest hit within range over each due sensor's rays, from its mount on its
     robot (+inf when nothing is within the sensor's max range). With ``interact``, other
     robots' discs are hit too.
@@ -572,7 +572,8 @@ def sense(due, pose, s_robot, s_mount, s_rstart, s_rcount, r_angle, r_cos, r_sin
     span, with a margin), so a ray is cast only where something may be hit; each hit is the
     formula of ``ray_segment`` as in the brute-force loop: the same minimum, bit for bit.
     Bodies are hit by the same rays, turned from the cone's own (``r_cos``, ``r_sin``: the
-    offsets' cosines and sines), and only those in the cone are looked at. Scratch: ``cand`` (robot rows, 3), ``spans`` (segments, 3), ``dirs`` (MAX_RAYS, 2),
+    offsets' cosines and sines), only those in the cone, nearest first; in a crowd, those
+    within ``near_first`` m first of all (the nearest hides the rest). Scratch: ``cand`` (robot rows, 3), ``spans`` (segments, 3), ``dirs`` (MAX_RAYS, 2),
     ``dir_stamp`` (MAX_RAYS); ``stamp`` a one-element counter.
     """
     nearest = np.empty(due.shape[0])
@@ -596,29 +597,16 @@ def sense(due, pose, s_robot, s_mount, s_rstart, s_rcount, r_angle, r_cos, r_sin
         # other bodies first (cheap rays, turned from the cone's own): they may shorten the
         # reach that the walls are then looked for in
         if interact and n_robots > 1:
-            found = _cone_robots(i, ox, oy, ca, sa, r_cos[first], r_sin[first],
-                                 max(abs(low), abs(high)), best, pose, radius, r_max, rgrid,
-                                 rhead, rnext, cand)
-            for k in range(found):  # nearest first: the rest may be beyond the best hit
-                if cand[k, 3] >= best:
-                    break
-                fx, fy, rj, dist = ox - cand[k, 0], oy - cand[k, 1], cand[k, 2], cand[k, 4]
-                inside = fx * fx + fy * fy - rj * rj
-                if inside <= 0.0 or dist <= rj + 1e-9:
-                    best = 0.0  # the sensor is within another body
-                    break
-                toward = bearing(-(ca * fy - sa * fx), -(ca * fx + sa * fy))
-                spread = rj / math.sqrt(inside)  # tan(asin(r / d)) bounds the half angle
-                lo, hi = _ray_span(toward - spread, toward + spread, low, spacing, count)
-                for q in range(lo, hi + 1):
-                    oc, os = r_cos[first + q], r_sin[first + q]
-                    b = fx * (ca * oc - sa * os) + fy * (sa * oc + ca * os)
-                    disc = b * b - inside
-                    if disc < 0.0 or b > 0.0:
-                        continue
-                    t = -b - math.sqrt(disc)
-                    if t < best:
-                        best = t
+            # near ones first: in a crowd the nearest body is close, and hides the rest
+            half = max(abs(low), abs(high))
+            near = min(best, near_first)
+            best = _hit_bodies(i, ox, oy, ca, sa, r_cos, r_sin, first, count, low, spacing,
+                               half, -1.0, near, best, pose, radius, r_max, rgrid, rhead, rnext,
+                               cand)
+            if best >= near and near < reach:
+                best = _hit_bodies(i, ox, oy, ca, sa, r_cos, r_sin, first, count, low,
+                                   spacing, half, near, best, best, pose, radius, r_max, rgrid,
+                                   rhead, rnext, cand)
         # the walls, within what the bodies left
         lo_x, lo_y, hi_x, hi_y = _cone_box(ox, oy, ca, sa, r_cos[first], r_sin[first],
                                            max(abs(low), abs(high)), best)
@@ -659,6 +647,37 @@ def sense(due, pose, s_robot, s_mount, s_rstart, s_rcount, r_angle, r_cos, r_sin
                 best = ray_segment(ox, oy, dirs[q, 0], dirs[q, 1], segments, g, best)
         nearest[j] = best if best < reach else math.inf
     return nearest
+
+
+@_jit
+def _hit_bodies(row, ox, oy, ca, sa, r_cos, r_sin, first, count, low, spacing, half, done,
+                reach, best, pose, radius, r_max, rgrid, rhead, rnext, cand):
+    """The nearest hit of the cone's rays on other bodies whose gap is in [done, reach),
+    if nearer than ``best`` (else ``best``)."""
+    found = _cone_robots(row, ox, oy, ca, sa, r_cos[first], r_sin[first], half, reach, pose,
+                         radius, r_max, rgrid, rhead, rnext, cand)
+    for k in range(found):  # nearest first: the rest may be beyond the best hit
+        if cand[k, 3] >= best:
+            break
+        if cand[k, 3] < done:
+            continue  # looked at already (a gap below ``done``)
+        fx, fy, rj, dist = ox - cand[k, 0], oy - cand[k, 1], cand[k, 2], cand[k, 4]
+        inside = fx * fx + fy * fy - rj * rj
+        if inside <= 0.0 or dist <= rj + 1e-9:
+            return 0.0  # the sensor is within another body
+        toward = bearing(-(ca * fy - sa * fx), -(ca * fx + sa * fy))
+        spread = rj / math.sqrt(inside)  # tan(asin(r / d)) bounds the half angle
+        lo, hi = _ray_span(toward - spread, toward + spread, low, spacing, count)
+        for q in range(lo, hi + 1):
+            oc, os = r_cos[first + q], r_sin[first + q]
+            b = fx * (ca * oc - sa * os) + fy * (sa * oc + ca * os)
+            disc = b * b - inside
+            if disc < 0.0 or b > 0.0:
+                continue
+            t = -b - math.sqrt(disc)
+            if t < best:
+                best = t
+    return best
 
 
 @_jit
