@@ -422,6 +422,7 @@ class World:
         segments = len(self._wall_arrays[0])
         self._seen = np.zeros(segments, np.int64)      # sense's scratch: segment stamps
         self._seg_spans = np.zeros((max(segments, 16), 3), np.int64)
+        self._seg_near = np.zeros(max(segments, 16))
         self._dirs = np.zeros((MAX_RAYS, 2))
         self._dir_stamp = np.zeros(MAX_RAYS, np.int64)
         self._stamp = np.zeros(1, np.int64)
@@ -924,8 +925,6 @@ class World:
 
     def _sense(self, sensor_ids: np.ndarray, advance: bool) -> Readings:
         now = self.sim_time
-        if len(self._seg_spans) < self._n:  # one row per candidate segment or robot
-            self._seg_spans = np.zeros((2 * self._n, 3), np.int64)
         values = kernels.sense(sensor_ids, self._pose, self._s_robot, self._s_mount,
                                self._s_rstart, self._s_rcount, self._cones.angles,
                                self._cones.cos, self._cones.sin, self._s_max,
@@ -933,7 +932,7 @@ class World:
                                self.robots_interact, self._n, self._radius,
                                self._near_first(), self._r_max,
                                self._rgrid, self._rhead, self._rnext, self._cand,
-                               self._seg_spans, self._dirs, self._dir_stamp)
+                               self._seg_spans, self._seg_near, self._dirs, self._dir_stamp)
         if advance and self._n_noisy_sensors:
             noisy = np.flatnonzero((self._s_noise[sensor_ids] > 0) & np.isfinite(values))
             for i in noisy.tolist():

@@ -562,7 +562,7 @@ def _ray_span(phi_lo, phi_hi, first_offset, spacing, count):
 @_jit
 def sense(due, pose, s_robot, s_mount, s_rstart, s_rcount, r_angle, r_cos, r_sin, s_max,
           segments, wgrid, cell_start, cell_items, seen, stamp, interact, n_robots, radius,
-          near_first, r_max, rgrid, rhead, rnext, cand, spans, dirs, dir_stamp):
+          near_first, r_max, rgrid, rhead, rnext, cand, spans, span_near, dirs, dir_stamp):
     """The nearest hit within range over each due sensor's rays, from its mount on its
     robot (+inf when nothing is within the sensor's max range). With ``interact``, other
     robots' discs are hit too.
@@ -573,7 +573,9 @@ def sense(due, pose, s_robot, s_mount, s_rstart, s_rcount, r_angle, r_cos, r_sin
     formula of ``ray_segment`` as in the brute-force loop: the same minimum, bit for bit.
     Bodies are hit by the same rays, turned from the cone's own (``r_cos``, ``r_sin``: the
     offsets' cosines and sines), only those in the cone, nearest first; in a crowd, those
-    within ``near_first`` m first of all (the nearest hides the rest). Scratch: ``cand`` (robot rows, 3), ``spans`` (segments, 3), ``dirs`` (MAX_RAYS, 2),
+    within ``near_first`` m first of all (the nearest hides the rest). Segments are tried
+    nearest first too, and those beyond the best hit not at all. Scratch: ``cand`` (robot
+    rows, 5), ``spans[:, 0]`` and ``span_near`` (a row per segment), ``dirs`` (MAX_RAYS, 2),
     ``dir_stamp`` (MAX_RAYS); ``stamp`` a one-element counter.
     """
     nearest = np.empty(due.shape[0])
@@ -626,20 +628,26 @@ def sense(due, pose, s_robot, s_mount, s_rstart, s_rcount, r_angle, r_cos, r_sin
                     near_sq = point_segment_sq(ox, oy, segments, g)
                     if near_sq > limit_sq:
                         continue
-                    lo, hi = 0, count - 1
-                    if near_sq > 1e-12:
-                        ux, uy = segments[g, 0] - ox, segments[g, 1] - oy
-                        vx, vy = segments[g, 2] - ox, segments[g, 3] - oy
-                        p1 = bearing(ca * uy - sa * ux, ca * ux + sa * uy)
-                        p2 = bearing(ca * vy - sa * vx, ca * vx + sa * vy)
-                        if abs(p1 - p2) < math.pi - ANGLE_MARGIN:  # else: it spans behind
-                            lo, hi = _ray_span(min(p1, p2), max(p1, p2), low, spacing, count)
-                    if lo <= hi:
-                        spans[found, 0], spans[found, 1], spans[found, 2] = g, lo, hi
-                        found += 1
+                    at = found  # in by distance, nearest first
+                    while at > 0 and span_near[at - 1] > near_sq:
+                        spans[at, 0], span_near[at] = spans[at - 1, 0], span_near[at - 1]
+                        at -= 1
+                    spans[at, 0], span_near[at] = g, near_sq
+                    found += 1
         for k in range(found):
+            near_sq = span_near[k]
+            if near_sq > (best * (1.0 + 1e-9)) ** 2:
+                break  # this one and the rest lie beyond the best hit
             g = spans[k, 0]
-            for q in range(spans[k, 1], spans[k, 2] + 1):
+            lo, hi = 0, count - 1
+            if near_sq > 1e-12:  # the rays that point at it: its bearing span
+                ux, uy = segments[g, 0] - ox, segments[g, 1] - oy
+                vx, vy = segments[g, 2] - ox, segments[g, 3] - oy
+                p1 = bearing(ca * uy - sa * ux, ca * ux + sa * uy)
+                p2 = bearing(ca * vy - sa * vx, ca * vx + sa * vy)
+                if abs(p1 - p2) < math.pi - ANGLE_MARGIN:  # else: it spans behind
+                    lo, hi = _ray_span(min(p1, p2), max(p1, p2), low, spacing, count)
+            for q in range(lo, hi + 1):
                 if dir_stamp[q] != mark:
                     a = axis + r_angle[first + q]
                     dirs[q, 0], dirs[q, 1] = math.cos(a), math.sin(a)
