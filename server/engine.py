@@ -90,17 +90,26 @@ class Readings:
 
     @classmethod
     def empty(cls) -> Readings:
-        none = np.zeros(0, np.int64)
-        return cls(none, none, none, none, np.zeros(0), np.zeros(0))
+        return _NO_READINGS
 
     @classmethod
     def join(cls, parts: list[Readings]) -> Readings:
         if not parts:
-            return cls.empty()
+            return _NO_READINGS
         if len(parts) == 1:
             return parts[0]
         return cls(*(np.concatenate([getattr(p, name) for p in parts])
                      for name in ("robot", "sensor", "slot", "seq", "stamp", "range")))
+
+
+def _no_readings() -> Readings:
+    none, nothing = np.zeros(0, np.int64), np.zeros(0)
+    for array in (none, nothing):
+        array.setflags(write=False)
+    return Readings(none, none, none, none, nothing, nothing)
+
+
+_NO_READINGS = _no_readings()  # shared: empty and read-only
 
 
 @dataclass(frozen=True)
