@@ -59,6 +59,7 @@ class Wanderer:
 
     def __init__(self, robots: int):
         self.latest = np.full((robots, 2), np.inf)  # the two sonars' latest ranges
+        self.linear = np.zeros(robots)               # what it asked for last
 
     def __call__(self, world: World, readings) -> None:
         if not len(readings):
@@ -69,10 +70,12 @@ class Wanderer:
         left, right = self.latest[rows, 0], self.latest[rows, 1]
         near = np.minimum(left, right)
         away = np.where(left < right, -1.0, 1.0)
-        blocked = world.velocities()[rows, 0] == 0.0
+        # asked to drive, and not moving: blocked by a wall or a body the sonars miss
+        blocked = (self.linear[rows] > 0.0) & (world.velocities()[rows, 0] == 0.0)
         linear = np.where((near < 0.6) | blocked, 0.0, np.where(near < 1.5, 0.3, 0.5))
         angular = np.where(near < 1.5, 1.5 * away, np.where(blocked, 1.5, 0.0))
         world.command_rows(rows, linear, angular)
+        self.linear[rows] = linear
 
 
 # ---------------------------------------------------------------------- measuring

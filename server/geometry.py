@@ -21,7 +21,7 @@ import numpy as np
 from server import kernels
 
 MAX_CELLS = 1 << 22  # a bigger grid would cost more memory than it saves time
-SEGMENTS_PER_CELL = 2.0  # the cell size gives about this many cells per segment...
+CELLS_PER_SEGMENT = 2.0  # the cell size gives about this many cells a segment...
 MIN_CELL_FRACTION = 1e-4  # ...but no cell smaller than this fraction of the extent
 
 
@@ -64,8 +64,8 @@ class SegmentGrid:
         if cell is not None:
             if not (math.isfinite(cell) and cell > 0):
                 raise ValueError(f"cell size: expected a positive number, got {cell!r}")
-        else:  # about SEGMENTS_PER_CELL cells a segment, spread over the area
-            cell = math.sqrt(width * height / (SEGMENTS_PER_CELL * max(count, 1)))
+        else:  # about CELLS_PER_SEGMENT cells a segment, spread over the area
+            cell = math.sqrt(width * height / (CELLS_PER_SEGMENT * max(count, 1)))
         cell = max(cell, MIN_CELL_FRACTION * max(width, height))
         while math.ceil(width / cell) * math.ceil(height / cell) > MAX_CELLS:
             cell *= 1.25
