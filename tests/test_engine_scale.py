@@ -686,7 +686,7 @@ def test_wallsim_bench_engine_quick_writes_every_section(tmp_path):
     assert "| goal | figure | met |" in run.stdout
 
 
-def test_the_shipped_field_is_what_its_generator_writes_and_each_tile_is_dd():
+def test_the_shipped_field_is_what_its_generator_writes_and_each_tile_is_dd(tmp_path):
     from lab.field_map import DD_CELL, field_yaml
 
     assert (MAPS / "field.yaml").read_text(encoding="utf-8") == field_yaml()
@@ -694,9 +694,6 @@ def test_the_shipped_field_is_what_its_generator_writes_and_each_tile_is_dd():
     assert field.bounds == (0.0, 0.0, 200.0, 224.0) and len(field.segments) == 4 + 80 * 74
     assert len(field.wall_names) == 1 + 160  # the arena and two D's a ring
     # the bench's tiles: one cell is dd exactly
-    tmp = MAPS.parent / "tests" / "_dd_tile.yaml"
-    try:
-        tmp.write_text(field_yaml(1, 1, DD_CELL[0], "dd", offset=DD_CELL[1]), encoding="utf-8")
-        np.testing.assert_array_equal(load_map(tmp).segments, load_map(MAPS / "dd.yaml").segments)
-    finally:
-        tmp.unlink(missing_ok=True)
+    tile = tmp_path / "tile.yaml"
+    tile.write_text(field_yaml(1, 1, DD_CELL[0], "dd", offset=DD_CELL[1]), encoding="utf-8")
+    np.testing.assert_array_equal(load_map(tile).segments, load_map(MAPS / "dd.yaml").segments)
