@@ -697,3 +697,11 @@ def test_the_shipped_field_is_what_its_generator_writes_and_each_tile_is_dd(tmp_
     tile = tmp_path / "tile.yaml"
     tile.write_text(field_yaml(1, 1, DD_CELL[0], "dd", offset=DD_CELL[1]), encoding="utf-8")
     np.testing.assert_array_equal(load_map(tile).segments, load_map(MAPS / "dd.yaml").segments)
+
+
+def test_the_server_has_a_ghost_robots_flag():
+    from lab.cli import build_parser
+
+    parser = build_parser("server")
+    assert parser.parse_args(["server", "--map", "m.yaml", "--ghost-robots"]).ghost_robots
+    assert not parser.parse_args(["server", "--map", "m.yaml"]).ghost_robots

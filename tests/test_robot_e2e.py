@@ -42,7 +42,9 @@ def wait_until_listed(session, robot_id, present=True, timeout=10.0) -> float:
 def test_two_robots_find_and_follow_the_wall(tmp_path, map_name):
     world_map = load_map(MAPS / map_name)
     fast = load_params().fast_linear
-    with running_server(tmp_path, map_name, realtime_factor=8.0) as (endpoint, _, session):
+    # ghosts: the paper's controller does not avoid other robots (that is issue 10's)
+    with running_server(tmp_path, map_name, "--ghost-robots",
+                        realtime_factor=8.0) as (endpoint, _, session):
         odom = Inbox(session, keys.any_robot(P, "odom"), Odometry)
         states = Inbox(session, keys.any_robot(P, "state"), RobotState)
         bumps = Inbox(session, keys.any_robot(P, "collision"), Collision)

@@ -205,9 +205,10 @@ def run_view(*argv: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
 # ---------------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
-    """One server (d.yaml, real time, 0.5 s command timeout) and one viewer on it."""
+    """One server (d.yaml, real time, 0.5 s command timeout) and one viewer on it; ghost
+    robots, so that hundreds fit in the start region and poses may overlap."""
     tmp = tmp_path_factory.mktemp("viewer")
-    with running_server(tmp, "d.yaml", "--cmd-timeout", "0.5",
+    with running_server(tmp, "d.yaml", "--cmd-timeout", "0.5", "--ghost-robots",
                         realtime_factor=1.0) as (endpoint, _, session):
         viewer = Viewer(endpoint, tmp / "viewer.log")
         try:
