@@ -123,7 +123,9 @@ class World:
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("viewer")
-    with running_server(tmp, "dd.yaml", realtime_factor=REALTIME_FACTOR) as (endpoint, _, session):
+    # ghosts: a click may spawn where a following robot happens to be
+    with running_server(tmp, "dd.yaml", "--ghost-robots",
+                        realtime_factor=REALTIME_FACTOR) as (endpoint, _, session):
         robots = [wallsim("robot", "--id", rid, "-e", endpoint, "--seed", str(21 + i),
                           log=tmp / f"{rid}.log") for i, rid in enumerate(ROBOTS)]
         world = None
