@@ -42,7 +42,7 @@ def main() -> int:
     parser.add_argument("--realtime-factor", type=float, default=1.0)
     args = parser.parse_args()
     logs = Path(tempfile.mkdtemp(prefix="wallsim-storm-"))
-    with running_server(logs, "dd.yaml", "--orphan-grace", "0",
+    with running_server(logs, "dd.yaml", "--orphan-grace", "0", "--ghost-robots",
                         realtime_factor=args.realtime_factor) as (endpoint, server, session):
         states = Inbox(session, keys.state_key(P, FOLLOWER), RobotState)
         robot = wallsim("robot", "--id", FOLLOWER, "-e", endpoint, "--seed", "3",

@@ -45,6 +45,11 @@ def reset_key(prefix: str) -> str:
     return f"{prefix}/server/reset"
 
 
+def stats_key(prefix: str) -> str:
+    """Queryable: the server's loop counters and command latencies (``ServerStats``)."""
+    return f"{prefix}/server/stats"
+
+
 def spawn_key(prefix: str) -> str:
     return f"{prefix}/robots/spawn"
 
@@ -97,6 +102,11 @@ def description_key(prefix: str, robot_id: str) -> str:
 
 def sonar_key(prefix: str, robot_id: str, sensor: str) -> str:
     return f"{robot_key(prefix, robot_id)}/sonar/{sensor}"
+
+
+def sonars_key(prefix: str, robot_id: str) -> str:
+    """Every sonar reading of one robot's sensor tick in one message (``SonarScan``)."""
+    return f"{robot_key(prefix, robot_id)}/sonars"
 
 
 def alive_key(prefix: str, robot_id: str) -> str:

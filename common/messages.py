@@ -133,6 +133,27 @@ class ServerStatus(Struct):
     rejected: dict[str, int]
 
 
+class ServerStats(Struct):
+    """The reply on ``P/server/stats``: how the loop runs, cumulative since the server
+    started (take two and subtract them for a window; a reset starts nothing over).
+
+    A robot client answers each sensor tick with a Twist naming the tick's ``seq``; the
+    latency of an answer runs from the server publishing the tick's readings to the
+    server applying the command (wall clock, on the server: transport, the client's step
+    and the server's own loop). Counted for robots whose liveliness token is present.
+    """
+
+    sim_time: float
+    wall_time: float        # wall seconds since the server started
+    readings: int           # sonar readings published
+    commands: int           # Twists applied (wallsim's and the ROS 2 face's)
+    answered: int           # ticks answered by a Twist carrying their seq
+    unanswered: int         # ticks whose robot got its next tick before any answer
+    late: int               # Twists answering a tick older than their robot's newest
+    latency_edges: list[float]  # s: the upper edges of the latency histogram's buckets
+    latency_counts: list[int]   # answered ticks per bucket (the last: beyond every edge)
+
+
 # --- streams ---------------------------------------------------------------------------
 
 
@@ -160,6 +181,20 @@ class Range(Struct):
     range: float
 
 
+class SonarScan(Struct):
+    """All of one robot's sonar readings that fell due at one tick, in one message (the
+    same values as its ``Range`` messages, which go out too): what a robot client needs
+    per tick, in one sample instead of one per sonar.
+
+    ``seq`` is the highest ``seq`` among them (the one a lockstep answer names).
+    """
+
+    stamp: float
+    seq: int
+    names: list[str]
+    ranges: list[float]  # REP-117, as in Range: +inf no return, -inf closer than min_range
+
+
 class Odometry(Struct):
     """The true pose in the map frame and the current velocities (body frame)."""
 
@@ -177,6 +212,7 @@ class Collision(Struct):
     x: float
     y: float
     count: int
+    hit: str | None = None  # "wall", or the id of the robot bumped into (None: older servers)
 
 
 class Clock(Struct):

@@ -51,12 +51,14 @@ SERVER_LIMITS: dict[str, Limits] = {
     "reset": Limits(4 * KIB),
     "map": Limits(4 * KIB),           # these three take no payload: it is ignored, but
     "status": Limits(4 * KIB),        # it is still held to a size
+    "stats": Limits(4 * KIB),
     "description": Limits(4 * KIB),
 }
 
 # What the robot client and the viewer accept from the server, by message type.
 CLIENT_LIMITS: dict[type, Limits] = {
     messages.Range: Limits(4 * KIB),
+    messages.SonarScan: Limits(16 * KIB, max_length=64),  # at most 64 sensors a robot
     messages.Odometry: Limits(4 * KIB),
     messages.Collision: Limits(4 * KIB),
     messages.Clock: Limits(4 * KIB),
@@ -67,6 +69,7 @@ CLIENT_LIMITS: dict[type, Limits] = {
     messages.RobotDescription: Limits(64 * KIB, max_length=1024),
     # a status lists every robot and a map every wall: big worlds are big
     messages.ServerStatus: Limits(16 * MIB, max_length=1_000_000),
+    messages.ServerStats: Limits(64 * KIB),
     messages.MapInfo: Limits(64 * MIB, max_length=4_000_000),
 }
 

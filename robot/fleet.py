@@ -1,17 +1,18 @@
 """Robot clients over Zenoh: one, or a fleet of N in one process, on one session.
 
 Each member is a full protocol client: its own body (a spawn query), its own keys
-(``cmd_vel``, ``state``, its sonars) and its own liveliness token, so a killed process
+(``cmd_vel``, ``state``, its sonars' scan) and its own liveliness token, so a killed process
 leaves no ghost. One loop serves every member. Zenoh callbacks only append what arrived to
 an inbox (they run on Zenoh's own thread: ``indirect=False``, no Python thread per
 subscriber); the loop decodes, and steps a member's ``Pilot`` once per sensor tick on the
-newest readings, after a short grace for the other sonars of the same tick. Queries
-(spawn, re-spawn, delete) never block the loop: their replies land in the inbox too.
+newest readings. A member listens to ``P/robots/<id>/sonars``: one ``SonarScan`` a tick
+with every reading that fell due, so there is no waiting for the other sonars of the tick
+(and half the samples of one ``Range`` per sonar). Queries (spawn, re-spawn, delete) never
+block the loop: their replies land in the inbox too.
 """
 
 from __future__ import annotations
 
-import heapq
 import logging
 import math
 import threading
@@ -32,6 +33,7 @@ from common.messages import (
     Region,
     RobotDescription,
     RobotState,
+    SonarScan,
     Spawned,
     SpawnRequest,
     Twist,
@@ -44,7 +46,6 @@ from robot.pilot import Pilot
 
 log = logging.getLogger("wallsim.robot")
 
-SIBLING_GRACE = 0.05  # wall s to wait for the other sonars of the same tick
 STATE_PERIOD = 1.0    # simulated s between state heartbeats
 # A query ends with its reply; the timeout only bounds a server that is slow to answer (a
 # cold one compiles its kernels at the first spawn), and a reply after it is lost.
@@ -83,7 +84,6 @@ class Member:
         self.last_stamp = -math.inf
         self.last_state: RobotState | None = None
         self.last_state_time = -math.inf
-        self.pending_since: float | None = None  # wall time a new tick began to arrive
         self.asking = False                 # a spawn query is out
         self.unanswered = False  # a spawn went unanswered: the server may have made it late
 
@@ -92,7 +92,6 @@ class Member:
         self.pilot.reset()
         self.latest.clear()
         self.last_stamp, self.last_state, self.last_state_time = -math.inf, None, -math.inf
-        self.pending_since = None
 
 
 class Fleet:
@@ -111,8 +110,6 @@ class Fleet:
         self._inbox: deque = deque()        # (kind, member, data) from Zenoh's threads
         self._wake = threading.Event()
         self._pending: set[int] = set()     # members with readings not yet acted on
-        self._timers: list[tuple[float, int, int]] = []  # (when, seq, member) sibling graces
-        self._timer_seq = 0
         self.quiet = len(self.members) > 1  # a fleet logs each member's changes at DEBUG
         self.sonars = frozenset(self.periods)  # only these readings are kept
 
@@ -168,14 +165,14 @@ class Fleet:
         self._inbox.append((kind, member, data))
         self._wake.set()
 
-    def _on_sonar(self, member: Member):
-        limit = wire.CLIENT_LIMITS[Range].max_bytes
+    def _on_scan(self, member: Member):
+        limit = wire.CLIENT_LIMITS[SonarScan].max_bytes
 
         def callback(sample: zenoh.Sample) -> None:
             payload = sample.payload  # an oversized one is passed on by its size only
             size = len(payload)
-            self._inbox.append(("sonar", member, (str(sample.key_expr), payload.to_bytes()
-                                                  if size <= limit else size)))
+            self._inbox.append(("scan", member, (str(sample.key_expr), payload.to_bytes()
+                                                 if size <= limit else size)))
             self._wake.set()
         return zenoh.handlers.Callback(callback, indirect=False)
 
@@ -243,7 +240,7 @@ class Fleet:
         member.state_pub = s.declare_publisher(keys.state_key(p, robot_id),
                                                congestion_control=block)
         member.entities = [
-            s.declare_subscriber(keys.sonar_key(p, robot_id, "*"), self._on_sonar(member)),
+            s.declare_subscriber(keys.sonars_key(p, robot_id), self._on_scan(member)),
             s.liveliness().declare_token(keys.alive_key(p, robot_id)),
         ]
 
@@ -254,20 +251,15 @@ class Fleet:
         (its description), and for a new one if not: a restarted server has forgotten it."""
         next_housekeeping = time.monotonic() + HOUSEKEEPING
         while not stop.is_set():
-            now = time.monotonic()
-            wait = next_housekeeping - now
-            if self._timers:
-                wait = min(wait, self._timers[0][0] - now)
+            wait = next_housekeeping - time.monotonic()
             if wait > 0 and not self._inbox:
                 self._wake.wait(wait)
             self._wake.clear()
             self._drain()
-            now = time.monotonic()
-            while self._timers and self._timers[0][0] <= now:
-                _, _, index = heapq.heappop(self._timers)
-                self._pending.add(index)
             for index in sorted(self._pending):
-                self._serve(self.members[index], now)
+                self._serve(self.members[index])
+            self._pending.clear()
+            now = time.monotonic()
             if now >= next_housekeeping:
                 next_housekeeping = now + HOUSEKEEPING
                 self._housekeeping(now)
@@ -278,12 +270,12 @@ class Fleet:
 
     def _handle(self, kind: str, member: Member, data) -> None:
         """One arrival for an attached member: a reading, or a re-spawn query's outcome."""
-        if kind == "sonar":
+        if kind == "scan":
             key, payload = data
-            reading = self._reading(key, payload)
-            if reading is None:
+            readings = self._scan_readings(key, payload)
+            if readings is None:
                 return
-            member.latest[key.rsplit("/", 1)[-1]] = reading
+            member.latest.update(readings)
             member.heard = time.monotonic()
             self._pending.add(member.index)
         elif kind == "present":
@@ -309,28 +301,34 @@ class Fleet:
             member.asking = False
             member.unanswered = kind == "unanswered"
 
-    def _reading(self, key: str, payload: bytes | int) -> Range | None:
-        """A Range the controller may use: one of this robot's sonars, within the decoding
-        limits (common/wire.py), a finite stamp, seq >= 0, a range that is not NaN; anything
-        else is dropped, counted (``bad_range``) and logged once in a while."""
-        if key.rsplit("/", 1)[-1] not in self.sonars:
-            self.rejected.count("bad_range", lambda: f"{wire.echo(key)}: not one of this "
-                                "robot's sonars")
-            return None
+    def _scan_readings(self, key: str, payload: bytes | int) -> dict[str, Range] | None:
+        """The readings of a scan the controller may use: within the decoding limits
+        (common/wire.py), a finite stamp, seq >= 0, as many ranges as names, and of those
+        only this robot's sonars with a range that is not NaN. Anything else is dropped,
+        counted (``bad_range``) and logged once in a while."""
         if isinstance(payload, int):
             self.rejected.count("bad_range", lambda: f"{wire.echo(key)}: payload of "
                                 f"{payload} bytes")
             return None
         try:
-            reading = wire.client_decode(payload, Range)
+            scan = wire.client_decode(payload, SonarScan)
         except (wire.PayloadRefused, msgspec.DecodeError) as exc:
             self.rejected.count("bad_range", lambda exc=exc: f"{wire.echo(key)}: {exc}")
             return None
-        if not math.isfinite(reading.stamp) or reading.seq < 0 or math.isnan(reading.range):
+        if (not math.isfinite(scan.stamp) or scan.seq < 0
+                or len(scan.names) != len(scan.ranges)):
             self.rejected.count("bad_range", lambda: f"{wire.echo(key)}: a stamp that is not "
-                                "finite, a negative seq or a NaN range")
+                                "finite, a negative seq or names and ranges that differ")
             return None
-        return reading
+        readings = {}
+        for name, value in zip(scan.names, scan.ranges):
+            if name not in self.sonars or math.isnan(value):
+                self.rejected.count("bad_range", lambda name=name: f"{wire.echo(key)}: "
+                                    f"{wire.echo(name)} is not one of this robot's sonars, "
+                                    "or its range is NaN")
+                continue
+            readings[name] = Range(scan.stamp, scan.seq, "", 0, 0.0, 0.0, 0.0, value)
+        return readings
 
     def _housekeeping(self, now: float) -> None:
         for member in self.members:
@@ -342,33 +340,16 @@ class Fleet:
                 except zenoh.ZError:
                     member.asking = False
 
-    def _serve(self, member: Member, now: float) -> None:
-        """Step the member on its newest tick once that tick is complete (every sonar
-        expected at it has reported) or its grace is over."""
+    def _serve(self, member: Member) -> None:
+        """Step the member on its newest tick: a scan holds every reading that fell due at
+        its tick, so there is nothing more to wait for (the in-process runner steps on the
+        same readings at the same tick)."""
         snapshot = member.latest
         if not snapshot:
-            self._pending.discard(member.index)
             return
         newest = max(r.stamp for r in snapshot.values())
         if newest <= member.last_stamp and not newest < member.last_stamp - 1.0:
-            self._pending.discard(member.index)
-            member.pending_since = None
             return
-        complete = all(
-            (r := snapshot.get(name)) is not None and r.stamp == newest
-            for name, period in self.periods.items()
-            if name not in snapshot or newest - snapshot[name].stamp <= 1.5 * period)
-        if not complete:
-            if member.pending_since is None:
-                member.pending_since = now
-                self._timer_seq += 1
-                heapq.heappush(self._timers, (now + SIBLING_GRACE, self._timer_seq,
-                                              member.index))
-            if now - member.pending_since < SIBLING_GRACE:
-                self._pending.discard(member.index)  # the timer (or a sibling) brings it back
-                return
-        self._pending.discard(member.index)
-        member.pending_since = None
         self._step(member, snapshot, newest)
 
     def _step(self, member: Member, snapshot: dict[str, Range], stamp: float) -> None:

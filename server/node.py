@@ -18,6 +18,7 @@ counted (``internal_error``), logged once in a while, and the loop goes on.
 from __future__ import annotations
 
 import argparse
+import bisect
 import logging
 import math
 import queue
@@ -38,6 +39,7 @@ from common.maps import WorldMap, load_map
 from common.messages import (
     Pose,
     RobotDescription,
+    ServerStats,
     ServerStatus,
     SpawnRequest,
     Twist,
@@ -66,6 +68,8 @@ CHANGE_STARVATION = 0.1  # wall s: a clock that is behind still makes one change
 COMMAND_BUDGET = 0.005   # wall s of cmd_vel handling per loop turn (the rest waits its turn)
 MAX_QUEUED_COMMANDS = 65536  # cmd_vel waiting at most; more are dropped, counted (overflow)
 ORPHAN_CHECK = 0.25    # wall s between looks for bodies without a token
+# command latency histogram: upper edges from 50 us to about 13 s, 25 % apart
+LATENCY_EDGES = [5e-5 * 1.25 ** k for k in range(57)]
 
 
 @dataclass
@@ -96,7 +100,7 @@ class ServerNode:
         # lockstep must lose nothing (a lost reading stalls a tick); otherwise, the newest wins
         congestion = (zenoh.CongestionControl.BLOCK if options.lockstep
                       else zenoh.CongestionControl.DROP)
-        self.outputs = Outputs(session, p, congestion)
+        self.outputs = Outputs(session, p, congestion, always=options.lockstep)
         self.requests = Requests(self, options.limits)
         self._reset_clock = True  # (re)anchor the pacing on the next loop turn
         self._next_robot_number = 0
@@ -117,6 +121,13 @@ class ServerNode:
             self.ros2 = Ros2Face(session, options.ros2_domain, self._on_ros_command)
         self._next_orphan_check = 0.0
         self._answers: dict[str, int] = {}    # lockstep: robot id -> the seq it must answer
+        # ServerStats: each live robot's newest tick (seq, wall time published) not yet
+        # answered, and the counters
+        self._awaiting: dict[str, tuple[int, float]] = {}
+        self._started = time.monotonic()
+        self._readings = self._commands_applied = 0
+        self._answered = self._unanswered = self._late = 0
+        self._latency = [0] * (len(LATENCY_EDGES) + 1)
         self._alive = session.liveliness().declare_subscriber(keys.any_alive(p),
                                                               zenoh.handlers.FifoChannel(4096),
                                                               history=True)
@@ -198,10 +209,11 @@ class ServerNode:
             self._publish_odometry()
             self._publish_clock(rtf)
             self._answers = {}
-            for reading in result.readings:
-                if reading.robot_id in self._tokens:
-                    seq = max(self._answers.get(reading.robot_id, -1), reading.seq)
-                    self._answers[reading.robot_id] = seq
+            readings = result.readings
+            for row, seq in zip(readings.robot.tolist(), readings.seq.tolist()):
+                robot_id = world.robot_id(row)
+                if robot_id in self._tokens:
+                    self._answers[robot_id] = max(self._answers.get(robot_id, -1), seq)
             deadline = time.monotonic() + timeout
             while self._answers and not stop.is_set():
                 left = deadline - time.monotonic()
@@ -338,9 +350,13 @@ class ServerNode:
             return  # a last stop command that the delete overtook is not an error (uncounted)
         if self.options.lockstep and robot_id in self._answers:
             if twist.seq != self._answers[robot_id]:
+                self._late += 1
                 return  # an answer to an earlier tick: the robot is catching up
             del self._answers[robot_id]
         self.world.command(robot_id, twist.linear, twist.angular)
+        self._commands_applied += 1
+        if not ros:
+            self._answered_by(robot_id, twist.seq)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         robot_id = keys.robot_id_of(str(sample.key_expr), self.prefix)
@@ -379,9 +395,44 @@ class ServerNode:
 
     # ------------------------------------------------------------------ outputs
     def _publish(self, result) -> None:
-        self.outputs.publish(result)
+        self.outputs.publish(result, self.world)
         if self.ros2 is not None:
-            self.ros2.publish(result)
+            self.ros2.publish(result, self.world)
+        readings = result.readings
+        if len(readings.robot):
+            self._readings += len(readings.robot)
+            self._await_answers(readings)
+
+    def _await_answers(self, readings) -> None:
+        """Remember each live robot's newest tick, to time its answer (ServerStats)."""
+        now, world, tokens, awaiting = time.monotonic(), self.world, self._tokens, self._awaiting
+        ticks: dict[int, int] = {}
+        for row, seq in zip(readings.robot.tolist(), readings.seq.tolist()):
+            if ticks.get(row, -1) < seq:
+                ticks[row] = seq
+        for row, seq in ticks.items():
+            robot_id = world.robot_id(row)
+            if robot_id in tokens:
+                if robot_id in awaiting:
+                    self._unanswered += 1
+                awaiting[robot_id] = (seq, now)
+
+    def _answered_by(self, robot_id: str, seq: int | None) -> None:
+        waiting = self._awaiting.get(robot_id)
+        if waiting is None or seq is None:
+            return
+        if seq == waiting[0]:
+            del self._awaiting[robot_id]
+            self._answered += 1
+            self._latency[bisect.bisect_left(LATENCY_EDGES, time.monotonic() - waiting[1])] += 1
+        elif seq < waiting[0]:
+            self._late += 1
+
+    def stats(self) -> ServerStats:
+        return ServerStats(self.world.sim_time, time.monotonic() - self._started,
+                           self._readings, self._commands_applied, self._answered,
+                           self._unanswered, self._late, list(LATENCY_EDGES),
+                           list(self._latency))
 
     def _publish_odometry(self) -> None:
         self.outputs.publish_odometry(self.world)
@@ -486,6 +537,7 @@ class ServerNode:
         deleted.pop(robot_id, None)
         deleted[robot_id] = now
         self._answers.pop(robot_id, None)
+        self._awaiting.pop(robot_id, None)
         self._spawned_at.pop(robot_id, None)
         self._untokened.pop(robot_id, None)
         self.static.discard(robot_id)
@@ -544,6 +596,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--lockstep-timeout", type=flags.number(0.001, 3600, unit="s"),
                         default=1.0, metavar="S", help="wall seconds a robot may take to "
                         "answer, in [0.001, 3600] (default %(default)s)")
+    parser.add_argument("--ghost-robots", action="store_true",
+                        help="robots neither see nor block each other (as in STDR)")
     parser.add_argument("--fault", action="append", default=[], metavar="ROBOT:SENSOR:silent@T",
                         help="the sensor stops answering T simulated seconds after the "
                         "robot's spawn (ROBOT may be '*'); repeatable")
@@ -585,7 +639,8 @@ def run(args) -> int:
     elif args.ros_domain_id is not None:
         raise WallsimError("--ros-domain-id", "only means something with --ros2")
     world = World(world_map, physics_rate=args.physics_rate, seed=args.seed,
-                  cmd_timeout=args.cmd_timeout or None, faults=faults)
+                  cmd_timeout=args.cmd_timeout or None, faults=faults,
+                  robots_interact=not args.ghost_robots)
     options = ServerOptions(args.prefix, args.realtime_factor, args.odom_rate,
                             default_description=description, lockstep=args.lockstep,
                             lockstep_timeout=args.lockstep_timeout,

@@ -122,6 +122,7 @@ class Requests:
         self.read_only = [
             (declare(keys.map_key(p), 256), self._on_map, "map"),
             (declare(keys.status_key(p), 256), self._on_status, "status"),
+            (declare(keys.stats_key(p), 256), self._on_stats, "stats"),
             (declare(keys.any_robot(p, "description"), 1024), self._on_description,
              "description"),
         ]
@@ -187,6 +188,10 @@ class Requests:
     def _on_status(self, query: zenoh.Query, key: str, kind: str, _id) -> None:
         if self._payload(query, kind) is not None:
             query.reply(keys.status_key(self.prefix), encode(self.node.status()))
+
+    def _on_stats(self, query: zenoh.Query, key: str, kind: str, _id) -> None:
+        if self._payload(query, kind) is not None:
+            query.reply(keys.stats_key(self.prefix), encode(self.node.stats()))
 
     def _on_description(self, query: zenoh.Query, key: str, kind: str, _id) -> None:
         """``P/robots/<id>/description``: one reply per robot the query's key names."""

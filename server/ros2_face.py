@@ -106,20 +106,28 @@ class Ros2Face:
             checked = self._listened[publisher] = (now + MATCH_RECHECK, publisher.matched)
         return checked[1]
 
-    def publish(self, result: StepResult) -> None:
+    def publish(self, result: StepResult, world: World) -> None:
+        """A step's readings as Range messages (right after the step: the readings' rows
+        are the world's rows until it changes)."""
+        readings = result.readings
+        if not self.links or not len(readings.robot):
+            return
         now = time.monotonic()
-        for reading in result.readings:
-            link = self.links.get(reading.robot_id)
+        ids, sensors = world.robot_id, world.sensor
+        for row, s, stamp, value in zip(readings.robot.tolist(), readings.sensor.tolist(),
+                                        readings.stamp.tolist(), readings.range.tolist()):
+            robot_id = ids(row)
+            link = self.links.get(robot_id)
             if link is None:
                 continue
-            publisher = link.sonars[reading.sensor.name]
+            sensor = sensors(s)
+            publisher = link.sonars[sensor.name]
             if not self._heard(publisher, now):
                 continue
-            s = reading.sensor
             publisher.put(ros2.encode_range(
-                reading.stamp, ros2.sensor_frame(reading.robot_id, s.name), reading.range,
-                field_of_view=s.field_of_view, min_range=s.min_range, max_range=s.max_range,
-                variance=s.noise_std ** 2))
+                stamp, ros2.sensor_frame(robot_id, sensor.name), value,
+                field_of_view=sensor.field_of_view, min_range=sensor.min_range,
+                max_range=sensor.max_range, variance=sensor.noise_std ** 2))
 
     def publish_odometry(self, world: World) -> None:
         """Each robot's Odometry, and one /tf message with every robot's frames: map to
@@ -130,7 +138,7 @@ class Ros2Face:
             return
         wall = time.monotonic()
         tf = self._heard(self._tf, wall)
-        poses = world.poses()
+        poses, velocities = world.poses(), world.velocities()
         transforms = []
         for row, robot_id in enumerate(world.robot_ids):
             link = self.links.get(robot_id)
@@ -139,10 +147,10 @@ class Ros2Face:
             odom = self._heard(link.odom, wall)
             if not (odom or tf):
                 continue
-            x, y, theta = (float(v) for v in poses[row])
+            x, y, theta = poses[row].tolist()
             base = ros2.base_frame(robot_id)
             if odom:
-                linear, angular = world.velocity(robot_id)
+                linear, angular = velocities[row].tolist()
                 link.odom.put(ros2.encode_odometry(now, base, x, y, theta, linear, angular))
             if tf:
                 transforms.append(ros2.Transform(now, ros2.MAP_FRAME, base, x, y, theta))

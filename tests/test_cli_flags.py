@@ -29,6 +29,7 @@ BASE = {
     "map check": ["map", "check", str(MAPS / "d.yaml")],
     "map render": ["map", "render", str(MAPS / "d_small.yaml"), "out.yaml"],
     "router": ["router"],
+    "bench engine": ["bench", "engine", "--quick"],
 }
 
 
@@ -43,6 +44,7 @@ def _start(*_args, **_kwargs):
 @pytest.fixture
 def contained(monkeypatch, tmp_path):
     """Every command stops with ``Started`` where it would start something for real."""
+    import lab.bench_engine
     import lab.demo
     import lab.eval
     import lab.router
@@ -58,6 +60,7 @@ def contained(monkeypatch, tmp_path):
     monkeypatch.setattr(viewer.snapshot, "take_snapshot", _start)
     monkeypatch.setattr(lab.eval, "_run_inproc_all", _start)
     monkeypatch.setattr(lab.eval, "_run_zenoh_all", _start)
+    monkeypatch.setattr(lab.bench_engine, "bench", _start)
     monkeypatch.chdir(tmp_path)  # outputs (--json, --log-dir, map render) land here
     return tmp_path
 

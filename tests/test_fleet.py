@@ -17,7 +17,9 @@ P = keys.DEFAULT_PREFIX
 
 def test_a_fleet_is_n_robots_each_with_its_body_keys_and_token(tmp_path):
     ids = [f"f{i}" for i in range(6)]
-    with running_server(tmp_path, "dd.yaml", realtime_factor=4.0) as (endpoint, _, session):
+    # ghosts: the paper's controller does not avoid other robots (the fleet is on trial here)
+    with running_server(tmp_path, "dd.yaml", "--ghost-robots",
+                        realtime_factor=4.0) as (endpoint, _, session):
         states = Inbox(session, keys.any_robot(P, "state"), RobotState)
         bumps = Inbox(session, keys.any_robot(P, "collision"), Collision)
         fleet = wallsim("robot", "--count", "6", "--id-prefix", "f", "-e", endpoint,

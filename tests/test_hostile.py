@@ -199,43 +199,38 @@ class FakeSample:
 
 
 def test_the_robot_node_keeps_only_good_readings_of_its_own_sonars():
+    """A robot client listens to its scans (P/robots/<id>/sonars): what is malformed, over
+    the limits, not finite, NaN or not one of its sonars is dropped and counted."""
     from common.description import load_description
+    from common.messages import SonarScan
     from robot.fleet import Fleet, FleetOptions
 
     fleet = Fleet(None, load_description(), None, FleetOptions(robot_ids=["r"], seeds=[None]))
     member = fleet.members[0]
+    key = keys.sonars_key(P, "r")
 
-    class Readings:  # the old interface of this test, over the fleet's member
-        def on_sample(self, sample):
-            payload = sample.payload.to_bytes()
-            fleet._handle("sonar", member, (str(sample.key_expr), payload))
+    def arrive(payload: bytes) -> None:
+        fleet._handle("scan", member, (key, payload))
 
-        def snapshot(self):
-            return dict(member.latest)
-
-        @property
-        def rejected(self):
-            return fleet.rejected.counts["bad_range"]
-
-    readings = Readings()
-    key = keys.sonar_key(P, "r", "left")
-    good = Range(1.0, 3, "r/left", 0, 0.5, 0.3, 3.0, 1.2)
+    arrive(encode(SonarScan(1.0, 3, ["left"], [1.2])))
     hostile = [
         bomb(),
         b"\xdd\xff\xff\xff\xff",
-        encode(Range(math.inf, 4, "r/left", 0, 0.5, 0.3, 3.0, 1.0)),   # would freeze it
-        encode(Range(2.0, -1, "r/left", 0, 0.5, 0.3, 3.0, 1.0)),
-        encode(Range(2.0, 5, "r/left", 0, 0.5, 0.3, 3.0, math.nan)),
+        encode(SonarScan(math.inf, 4, ["left"], [1.0])),   # would freeze it
+        encode(SonarScan(2.0, -1, ["left"], [1.0])),
+        encode(SonarScan(2.0, 5, ["left", "right"], [1.0])),  # names and ranges differ
         b"x" * 10_000,
         b"\xc1",
     ]
-    readings.on_sample(FakeSample(key, encode(good)))
     for payload in hostile:
-        readings.on_sample(FakeSample(key, payload))
-    for name in ("x" * 1000, "other"):  # not a sonar of this robot: never stored
-        readings.on_sample(FakeSample(keys.sonar_key(P, "r", name), encode(good)))
-    assert readings.snapshot() == {"left": good}
-    assert readings.rejected == len(hostile) + 2
+        arrive(payload)
+    assert {name: (r.stamp, r.range) for name, r in member.latest.items()} == {"left": (1.0, 1.2)}
+    assert fleet.rejected.counts["bad_range"] == len(hostile)
+    # not its sonars, or NaN: those readings are dropped, the good one of the scan is kept
+    arrive(encode(SonarScan(3.0, 6, ["x" * 1000, "other", "left", "right"],
+                            [1.0, 1.0, 0.9, math.nan])))
+    assert {name: (r.stamp, r.range) for name, r in member.latest.items()} == {"left": (3.0, 0.9)}
+    assert fleet.rejected.counts["bad_range"] == len(hostile) + 3
 
 
 def test_the_viewer_counts_payloads_over_the_limits_and_keeps_going():
@@ -314,7 +309,8 @@ def test_no_wire_reason_goes_undocumented():
     text = (ROOT / "docs" / "protocol.md").read_text()
     for reason in ("too_large", "too_deep", "too_long", "internal_error", "busy"):
         assert f"| `{reason}` |" in text, reason
-    assert set(wire.SERVER_LIMITS) == {"cmd_vel", *CHANGES, "map", "status", "description"}
+    assert set(wire.SERVER_LIMITS) == {"cmd_vel", *CHANGES, "map", "status", "stats",
+                                       "description"}
 
 
 # ---------------------------------------------------------------------- per-robot keys

@@ -115,7 +115,8 @@ def test_is_free_matches_the_distance_to_every_cell_that_is_not_free():
 
 
 def spawn_many(world_map, region: Region, count: int = 40):
-    world = World(world_map)
+    """Many starts in one world: ghosts, so that only the map decides where they go."""
+    world = World(world_map, robots_interact=False)
     return [world.spawn(f"r{i}", ROBOT, region=region, seed=i) for i in range(count)]
 
 

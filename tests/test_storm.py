@@ -38,6 +38,7 @@ class Storm:
     fired: float = 0.0                  # the first query went out
     sent: float = 0.0                   # the last query went out
     replies: list[tuple[float, bool]] = field(default_factory=list)  # (arrived, ok)
+    waits: list[float] = field(default_factory=list)  # each reply after its own query
     readings: list[float] = field(default_factory=list)  # the follower's sonar readings
     clocks: list[tuple[float, float]] = field(default_factory=list)  # (arrived, sim_time)
     status_answered: float | None = None  # the status query sent right after the storm
@@ -60,11 +61,15 @@ def run_storm(session: zenoh.Session, requests: list[tuple[str, bytes]], watched
     storm = Storm(len(requests))
     lock = threading.Lock()
 
-    def on_reply(reply: zenoh.Reply) -> None:
-        with lock:
-            storm.replies.append((time.monotonic(), reply.ok is not None))
-            if len(storm.replies) == storm.count:
-                storm.done.set()
+    def replied(sent: float):
+        def on_reply(reply: zenoh.Reply) -> None:
+            arrived = time.monotonic()
+            with lock:
+                storm.replies.append((arrived, reply.ok is not None))
+                storm.waits.append(arrived - sent)
+                if len(storm.replies) == storm.count:
+                    storm.done.set()
+        return on_reply
 
     def asker(sent: float):
         def on_status(reply: zenoh.Reply) -> None:
@@ -82,7 +87,7 @@ def run_storm(session: zenoh.Session, requests: list[tuple[str, bytes]], watched
     try:
         storm.fired = time.monotonic()
         for key, payload in requests:
-            session.get(key, on_reply, payload=payload, timeout=timeout)
+            session.get(key, replied(time.monotonic()), payload=payload, timeout=timeout)
         storm.sent = time.monotonic()
         while not storm.done.is_set():  # a status query every 0.1 s until the last reply
             session.get(keys.status_key(P), asker(time.monotonic()), timeout=timeout)
@@ -108,8 +113,10 @@ def deletes(count: int) -> list[tuple[str, bytes]]:
 
 @pytest.mark.system
 def test_a_storm_of_spawns_and_deletes_never_stalls_the_clock(tmp_path):
-    # --orphan-grace 0: the storm's bodies have no client, and must stay until deleted
-    with running_server(tmp_path, "dd.yaml", "--orphan-grace", "0",
+    # --orphan-grace 0: the storm's bodies have no client, and must stay until deleted;
+    # --ghost-robots: 2,000 bodies do not fit on dd's floor side by side (the test is of
+    # the request queue, not of placement)
+    with running_server(tmp_path, "dd.yaml", "--orphan-grace", "0", "--ghost-robots",
                         realtime_factor=1.0) as (endpoint, _, session):
         states = Inbox(session, keys.state_key(P, FOLLOWER), RobotState)
         bumps = Inbox(session, keys.collision_key(P, FOLLOWER), Collision)
@@ -139,9 +146,10 @@ def test_a_storm_of_spawns_and_deletes_never_stalls_the_clock(tmp_path):
 def report(storm: Storm) -> str:
     """The figures of a storm (what benchmarks/storm.py prints)."""
     latencies = sorted(t - storm.fired for t, _ in storm.replies)
+    waits = sorted(storm.waits)
 
-    def pct(q: float) -> float:
-        return latencies[min(len(latencies) - 1, int(q * len(latencies)))]
+    def pct(q: float, values=latencies) -> float:
+        return values[min(len(values) - 1, int(q * len(values)))]
 
     span = storm.last_reply - storm.fired
     clocks = [(t, s) for t, s in storm.clocks if storm.fired <= t <= storm.last_reply]
@@ -150,12 +158,15 @@ def report(storm: Storm) -> str:
     gaps = [b - a for a, b in zip(storm.during(storm.readings),
                                   storm.during(storm.readings)[1:])]
     status = (storm.status_answered - storm.sent) if storm.status_answered else float("nan")
-    waits = sorted(answered - sent for sent, answered in storm.statuses)
-    return (f"{storm.count} queries sent in {storm.sent - storm.fired:.2f} s; replies p50 "
-            f"{pct(0.5):.2f} s, p99 {pct(0.99):.2f} s, last {span:.2f} s; real-time factor "
+    statuses = sorted(answered - sent for sent, answered in storm.statuses)
+    return (f"{storm.count} queries sent in {storm.sent - storm.fired:.2f} s; each reply "
+            f"after its own query p50 {pct(0.5, waits) * 1000:.0f} ms, p99 "
+            f"{pct(0.99, waits) * 1000:.0f} ms; after the first query p50 {pct(0.5):.2f} s, "
+            f"p99 {pct(0.99):.2f} s, last {span:.2f} s; real-time factor "
             f"{rtf:.3f} over the storm; follower readings {len(storm.during(storm.readings))} "
             f"({len(storm.during(storm.readings)) / span if span else 0:.1f}/s, largest gap "
             f"{max(gaps, default=float('nan')):.3f} s); status answered "
-            f"{status * 1000:.0f} ms after the last query went out; {len(waits)} status queries "
-            f"during the storm answered in {waits[len(waits) // 2] * 1000 if waits else 0:.0f} "
-            f"ms median, {waits[-1] * 1000 if waits else 0:.0f} ms at most")
+            f"{status * 1000:.0f} ms after the last query went out; {len(statuses)} status "
+            f"queries during the storm answered in "
+            f"{statuses[len(statuses) // 2] * 1000 if statuses else 0:.0f} ms median, "
+            f"{statuses[-1] * 1000 if statuses else 0:.0f} ms at most")
