@@ -163,8 +163,8 @@ class ServerNode:
                     wait = (world.sim_time + tick - target) / rtf
                     if self.changes:
                         self.apply_changes(now + min(wait, CHANGE_BUDGET))
-                    else:
-                        stop.wait(min(wait, 0.005))
+                    else:  # idle until the next tick, but a command is applied on arrival
+                        self._wait_for_input(min(wait, 0.005))
                     continue
                 if self.changes and now - self._last_change > CHANGE_STARVATION:
                     self.apply_changes(now)  # behind for long: one change, then the tick

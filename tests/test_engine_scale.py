@@ -615,6 +615,9 @@ def test_a_slow_sensor_still_lets_the_world_step():
 
 
 class _Recorder:
+    class matching_status:  # noqa: N801 (zenoh's attribute): a subscriber is always there
+        matching = True
+
     def __init__(self, key, sent):
         self.key, self.sent = key, sent
 
@@ -631,6 +634,9 @@ class _Session:
 
     def declare_publisher(self, key, **_):
         return _Recorder(key, self.sent)
+
+    def put(self, key, data, **_):  # collisions go out without a declared publisher
+        self.sent.append((key, data))
 
 
 def test_outputs_publish_each_reading_on_its_key_and_collisions_with_what_was_hit():

@@ -403,7 +403,8 @@ def test_each_identity_may_do_exactly_its_part(router):
         allowed = {"viewer": {keys.map_key(P), keys.status_key(P),
                               keys.description_key(P, "robot1"), keys.any_robot(P, "description")},
                    "robot1": {keys.robot_spawn_key(P, "robot1"), keys.robot_delete_key(P, "robot1"),
-                              keys.robot_move_key(P, "robot1")}}
+                              keys.robot_move_key(P, "robot1"),
+                              keys.description_key(P, "robot1")}}  # is its body still there?
         asks = [*FakeServer.QUERYABLES, keys.description_key(P, "robot1"), f"{P}/**",
                 f"{P}/robots/*", *[f(P, robot_id) for robot_id in ("robot1", "robot2")
                                    for f in (keys.robot_spawn_key, keys.robot_delete_key,

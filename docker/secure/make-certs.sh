@@ -157,13 +157,14 @@ policy() {  # policy SUBJECT RULE...
 # The server: the only one that declares the queryables (and answers them), publishes the
 # world (sonar, odom, collision, clock), hears cmd_vel and watches the robots' tokens.
 QUERYABLES=("$P/map" "$P/robots/spawn" "$P/robots/delete" "$P/robots/move"
-            "$P/server/status" "$P/server/reset" "$P/robots/*/description"
+            "$P/server/status" "$P/server/stats" "$P/server/reset" "$P/robots/*/description"
             "$P/robots/*/spawn" "$P/robots/*/delete" "$P/robots/*/move")
 rule server-declares-queryables ingress declare_queryable "${QUERYABLES[@]}"
 rule server-gets-queries egress query "${QUERYABLES[@]}"
 rule server-replies ingress reply "${QUERYABLES[@]}"
 rule server-publishes ingress put \
-    "$P/robots/*/sonar/*" "$P/robots/*/odom" "$P/robots/*/collision" "$P/clock"
+    "$P/robots/*/sonar/*" "$P/robots/*/sonars" "$P/robots/*/odom" "$P/robots/*/collision" \
+    "$P/clock"
 rule server-sees-subscribers egress declare_subscriber "$P/**"
 rule server-subscribes-cmd-vel ingress declare_subscriber "$P/robots/*/cmd_vel"
 rule server-gets-cmd-vel egress put "$P/robots/*/cmd_vel"
@@ -176,7 +177,7 @@ policy server server-declares-queryables server-gets-queries server-replies serv
 
 # The viewer: reads everything, asks only the questions that change nothing (no spawn,
 # delete, move or reset), publishes nothing, declares no queryable and no token.
-READ_QUERIES=("$P/map" "$P/server/status" "$P/robots/*/description")
+READ_QUERIES=("$P/map" "$P/server/status" "$P/server/stats" "$P/robots/*/description")
 rule viewer-subscribes ingress declare_subscriber "$P/**"
 rule viewer-gets-samples egress put "$P/**"
 rule viewer-asks ingress query "${READ_QUERIES[@]}"
@@ -186,19 +187,22 @@ rule viewer-gets-tokens egress liveliness_token "$P/alive/**"
 policy viewer viewer-subscribes viewer-gets-samples viewer-asks viewer-gets-replies \
     viewer-watches-tokens viewer-gets-tokens
 
-# Each robot: publishes its own cmd_vel and state, hears its own sonars, declares its own
-# token, and spawns, deletes and moves its own body only, on its own request keys
+# Each robot: publishes its own cmd_vel and state, hears its own sonars (each, and its scan
+# P/robots/<id>/sonars), declares its own token, asks for its own description (whether its
+# body is still there), and spawns, deletes and moves its own body only, on its own request keys
 # (P/robots/<id>/spawn|delete|move: the server refuses a payload naming another id). The
 # shared P/robots/spawn, delete and move carry the id in the payload, which an access
 # control cannot read: they are denied to robots.
 rule robot-sees-subscribers egress declare_subscriber "$P/**"
 for id in "${ROBOTS[@]}"; do
-    OWN=("$P/robots/$id/spawn" "$P/robots/$id/delete" "$P/robots/$id/move")
+    OWN=("$P/robots/$id/spawn" "$P/robots/$id/delete" "$P/robots/$id/move"
+         "$P/robots/$id/description")
     rule "$id-asks" ingress query "${OWN[@]}"
     rule "$id-gets-replies" egress reply "${OWN[@]}"
     rule "$id-publishes" ingress put "$P/robots/$id/cmd_vel" "$P/robots/$id/state"
-    rule "$id-subscribes-sonars" ingress declare_subscriber "$P/robots/$id/sonar/*"
-    rule "$id-gets-sonars" egress put "$P/robots/$id/sonar/*"
+    rule "$id-subscribes-sonars" ingress declare_subscriber "$P/robots/$id/sonar/*" \
+        "$P/robots/$id/sonars"
+    rule "$id-gets-sonars" egress put "$P/robots/$id/sonar/*" "$P/robots/$id/sonars"
     rule "$id-token" ingress liveliness_token "$P/alive/robots/$id"
     policy "$id" "$id-asks" "$id-gets-replies" robot-sees-subscribers "$id-publishes" \
         "$id-subscribes-sonars" "$id-gets-sonars" "$id-token"
