@@ -24,7 +24,12 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
-	$(BIN)/wallsim bench engine
+	$(BIN)/wallsim bench engine --json docs/performance/engine.json
+	$(BIN)/wallsim bench loop --json docs/performance/loop.json
+	$(BIN)/wallsim bench eval --json docs/performance/eval.json
+	@if $(BIN)/python -c "import irsim" 2>/dev/null; then \
+	    $(BIN)/wallsim bench peer --json docs/performance/peer.json; \
+	else echo "bench peer: skipped (IR-SIM is a bench extra: $(BIN)/pip install -e '.[bench]')"; fi
 
 clean:
 	rm -rf $(VENV) build *.egg-info

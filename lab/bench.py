@@ -8,8 +8,9 @@
                                                   (benchmarks/peer_irsim.py; the `bench` extra)
 
 ``make bench`` runs them all. The last two are scripts of the source tree (they need it, and
-IR-SIM for the peer): they get their own flags after ``--`` (``wallsim bench peer -- --sizes
-1 10``). Each module or script has ``add_arguments(parser)``/``run(args)`` or ``main(argv)``.
+IR-SIM for the peer); for their other flags run them directly (``.venv/bin/python
+benchmarks/peer_irsim.py --help``). Each module has ``add_arguments(parser)`` and
+``run(args)``, each script ``main(argv)``.
 """
 
 from __future__ import annotations
@@ -51,8 +52,6 @@ def add_arguments(parser) -> None:
                              help="also write every figure as JSON")
         command.add_argument("--quick", action="store_true",
                              help="a smoke run of a few seconds (checks the bench only)")
-        command.add_argument("rest", nargs="*", metavar="-- FLAGS",
-                             help=f"more flags for benchmarks/{script}")
         command.set_defaults(_bench_run=lambda args, script=script: _script(script, args))
 
 
@@ -70,6 +69,5 @@ def _script(script: str, args) -> int:
         spec.loader.exec_module(module)
     except ImportError as exc:
         raise WallsimError(path, f"{exc}: pip install -e '.[bench]'") from None
-    argv = [*(["--quick"] if args.quick else []), *(["--json", args.json] if args.json else []),
-            *args.rest]
+    argv = [*(["--quick"] if args.quick else []), *(["--json", args.json] if args.json else [])]
     return int(module.main(argv) or 0)

@@ -30,6 +30,9 @@ BASE = {
     "map render": ["map", "render", str(MAPS / "d_small.yaml"), "out.yaml"],
     "router": ["router"],
     "bench engine": ["bench", "engine", "--quick"],
+    "bench loop": ["bench", "loop", "--quick"],
+    "bench eval": ["bench", "eval", "--quick"],
+    "bench peer": ["bench", "peer", "--quick"],
 }
 
 
@@ -44,7 +47,9 @@ def _start(*_args, **_kwargs):
 @pytest.fixture
 def contained(monkeypatch, tmp_path):
     """Every command stops with ``Started`` where it would start something for real."""
+    import lab.bench
     import lab.bench_engine
+    import lab.bench_loop
     import lab.demo
     import lab.eval
     import lab.router
@@ -61,6 +66,8 @@ def contained(monkeypatch, tmp_path):
     monkeypatch.setattr(lab.eval, "_run_inproc_all", _start)
     monkeypatch.setattr(lab.eval, "_run_zenoh_all", _start)
     monkeypatch.setattr(lab.bench_engine, "bench", _start)
+    monkeypatch.setattr(lab.bench_loop, "bench", _start)
+    monkeypatch.setattr(lab.bench, "_script", _start)
     monkeypatch.chdir(tmp_path)  # outputs (--json, --log-dir, map render) land here
     return tmp_path
 
