@@ -54,6 +54,10 @@ SPAWN_RETRY_PAUSE = 0.5     # wall s between spawn queries nobody answered
 RESPAWN_QUERY_TIMEOUT = 5.0
 DELETE_TIMEOUT = 1.0        # wall s for the deletes at exit, all members together
 HOUSEKEEPING = 0.1          # wall s between checks for silent members
+# A few robots send each command at once (express: the lowest latency, what a lockstep run
+# waits on); a bigger fleet lets Zenoh batch them: an express put cost 17 us against 3 us,
+# and 250 robots' express puts were most of a fleet process's time.
+EXPRESS_MAX = 8
 
 
 class SpawnRefused(WallsimError):
@@ -126,11 +130,13 @@ class Fleet:
         answered = []
 
         def on_reply(reply: zenoh.Reply) -> None:
-            answered.append(True)
             if reply.ok is not None:
+                answered.append(True)
                 self._post("spawned", member, reply.ok.payload.to_bytes())
-            else:
+            elif _server_error(reply.err.payload.to_bytes()) is not None:
+                answered.append(True)
                 self._post("refused", member, reply.err.payload.to_bytes())
+            # else: Zenoh's own error (a timeout): no answer from the server
 
         def on_done() -> None:
             if not answered:
@@ -235,7 +241,8 @@ class Fleet:
         p, s = self.prefix, self.session
         # the token comes last: once the server sees it, this robot can hear its sonars
         block = zenoh.CongestionControl.BLOCK  # a lost answer would stall a lockstep tick
-        member.cmd = s.declare_publisher(keys.cmd_vel_key(p, robot_id), express=True,
+        member.cmd = s.declare_publisher(keys.cmd_vel_key(p, robot_id),
+                                         express=len(self.members) <= EXPRESS_MAX,
                                          congestion_control=block)
         member.state_pub = s.declare_publisher(keys.state_key(p, robot_id),
                                                congestion_control=block)
@@ -407,6 +414,15 @@ def state_message(pilot: Pilot, stamp: float) -> RobotState:
     state = pilot.state
     return RobotState(stamp, state.behaviour, state.tracked,
                       state.zone.value if state.zone else None, state.mode.value)
+
+
+def _server_error(payload: bytes) -> str | None:
+    """The server's refusal (an ``Error`` message), or None for Zenoh's own error replies
+    (e.g. "Timeout": the query ended with no answer from the server)."""
+    try:
+        return decode(payload, Error).error[:200]
+    except msgspec.DecodeError:
+        return None
 
 
 def _error_text(payload: bytes) -> str:

@@ -3,15 +3,14 @@
 
 Publishers are declared when a body is made and undeclared when it goes, so that a
 subscriber's matching status follows the world. Free-running, a stream is encoded and sent
-only while something subscribes to it (``Heard``): a fleet listening to its robots' scans
-costs one put per robot per tick, not one per sonar. In lockstep everything is sent.
+only while something subscribes to it (``Heard``: Zenoh tells each publisher when): a fleet
+listening to its robots' scans costs one put per robot per tick, not one per sonar. In lockstep everything is sent.
 Collisions are rare: they go out with ``session.put``, no publisher declared.
 """
 
 from __future__ import annotations
 
 import logging
-import time
 from dataclasses import dataclass
 
 import zenoh
@@ -31,26 +30,28 @@ from server.engine import StepResult, World
 
 log = logging.getLogger("wallsim.server")
 
-MATCH_RECHECK = 0.25  # wall s between checks of whether a publisher has a subscriber
 
 
 class Heard:
-    """A publisher and whether anything subscribes to it. A publisher nobody listens to is
-    asked again at each put (half a microsecond: a new subscriber gets the very next
-    sample); one that has a listener is trusted for MATCH_RECHECK before asking again."""
+    """A publisher and whether anything subscribes to it, kept up to date by a Zenoh
+    matching listener (on Zenoh's own thread: ``indirect=False``, no Python thread), so
+    the hot path reads a flag. Asking ``matching_status`` instead costs about 30 us per
+    put in a world of 1,000 robots: most of the server's time. A new subscriber gets the
+    samples from the moment its declaration reaches the server."""
 
-    __slots__ = ("publisher", "until")
+    __slots__ = ("publisher", "matched", "_listener")
 
     def __init__(self, publisher: zenoh.Publisher):
-        self.publisher, self.until = publisher, 0.0
+        self.publisher, self.matched = publisher, False  # a match is reported at once
+        self._listener = publisher.declare_matching_listener(
+            zenoh.handlers.Callback(self._on_matching, indirect=False))
 
-    def __call__(self, now: float) -> bool:
-        if now < self.until:
-            return True
-        if self.publisher.matching_status.matching:
-            self.until = now + MATCH_RECHECK
-            return True
-        return False
+    def _on_matching(self, status) -> None:
+        self.matched = status.matching
+
+    def undeclare(self) -> None:
+        self._listener.undeclare()
+        self.publisher.undeclare()
 
 
 @dataclass
@@ -63,8 +64,8 @@ class RobotLink:
     frame: dict[str, str]  # sensor name -> its Range frame_id, made once
     odom_seq: int = 0
 
-    def publishers(self) -> list[zenoh.Publisher]:
-        return [h.publisher for h in (*self.sonars.values(), self.scan, self.odom)]
+    def heards(self) -> list[Heard]:
+        return [*self.sonars.values(), self.scan, self.odom]
 
 
 class Outputs:
@@ -83,17 +84,21 @@ class Outputs:
         without them). All or nothing: a failure undeclares what was declared."""
         p, declared = self.prefix, []
 
-        def publisher(key: str) -> zenoh.Publisher:
-            declared.append(self.session.declare_publisher(key,
-                                                           congestion_control=self.congestion))
+        def publisher(key: str) -> Heard:
+            entity = self.session.declare_publisher(key, congestion_control=self.congestion)
+            try:
+                declared.append(Heard(entity))
+            except BaseException:
+                entity.undeclare()
+                raise
             return declared[-1]
 
         try:
             self.links[robot_id] = RobotLink(
-                sonars={s.name: Heard(publisher(keys.sonar_key(p, robot_id, s.name)))
+                sonars={s.name: publisher(keys.sonar_key(p, robot_id, s.name))
                         for s in description.sensors},
-                scan=Heard(publisher(keys.sonars_key(p, robot_id))),
-                odom=Heard(publisher(keys.odom_key(p, robot_id))),
+                scan=publisher(keys.sonars_key(p, robot_id)),
+                odom=publisher(keys.odom_key(p, robot_id)),
                 frame={s.name: f"{robot_id}/{s.name}" for s in description.sensors})
         except BaseException:
             for entity in declared:
@@ -103,14 +108,14 @@ class Outputs:
     def remove_robot(self, robot_id: str) -> None:
         link = self.links.pop(robot_id, None)
         if link is not None:
-            for publisher in link.publishers():
-                publisher.undeclare()
+            for heard in link.heards():
+                heard.undeclare()
 
     def publish(self, result: StepResult, world: World) -> None:
         """A step's readings and collision events, each on its robot's keys (right after
         the step: the readings' rows are the world's rows until it changes)."""
         readings = result.readings
-        now, always = time.monotonic(), self.always
+        always = self.always
         ids, sensors = world.robot_id, world.sensor
         scans: dict[int, tuple] = {}  # robot row -> (link, stamp, seq, names, ranges)
         for row, s, seq, stamp, value in zip(readings.robot.tolist(), readings.sensor.tolist(),
@@ -129,12 +134,12 @@ class Outputs:
             scan[3].append(name)
             scan[4].append(value)
             heard = link.sonars[name]
-            if always or heard(now):
+            if always or heard.matched:
                 heard.publisher.put(encode(Range(
                     stamp, seq, link.frame[name], ULTRASOUND, sensor.field_of_view,
                     sensor.min_range, sensor.max_range, value)))
         for link, stamp, seq, names, ranges in scans.values():
-            if always or link.scan(now):
+            if always or link.scan.matched:
                 link.scan.publisher.put(encode(SonarScan(stamp, seq[0], names, ranges)))
         for event in result.collisions:
             log.info("collision: %s at (%.3f, %.3f) with %s, %d so far", event.robot_id,
@@ -146,7 +151,7 @@ class Outputs:
                                  congestion_control=self.congestion)
 
     def publish_odometry(self, world: World) -> None:
-        now, wall, always = world.sim_time, time.monotonic(), self.always
+        now, always = world.sim_time, self.always
         poses, velocities = world.poses(), world.velocities()
         for row, robot_id in enumerate(world.robot_ids):
             link = self.links.get(robot_id)
@@ -154,7 +159,7 @@ class Outputs:
                 continue
             seq = link.odom_seq
             link.odom_seq += 1  # counted whether sent or not: a gap says "not listened to"
-            if always or link.odom(wall):
+            if always or link.odom.matched:
                 x, y, theta = poses[row].tolist()
                 linear, angular = velocities[row].tolist()
                 link.odom.publisher.put(encode(Odometry(now, seq, x, y, theta, linear,

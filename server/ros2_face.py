@@ -29,7 +29,6 @@ from server.engine import StepResult, World
 
 log = logging.getLogger("wallsim.server")
 
-MATCH_RECHECK = 0.25  # wall s between checks of whether a ROS publisher has a subscriber
 
 
 @dataclass
@@ -54,7 +53,8 @@ class Ros2Face:
         self.domain_id = domain_id
         self.node = ros2.Ros2Node(session, domain_id, "wallsim")
         self.links: dict[str, RosLink] = {}
-        self._listened: dict[ros2.Ros2Publisher, tuple[float, bool]] = {}
+        self._listened: dict[ros2.Ros2Publisher, list[bool]] = {}
+        self._listeners: dict[ros2.Ros2Publisher, object] = {}
         self._clock = self.node.publisher(ros2.CLOCK_TOPIC, ros2.CLOCK)
         self._tf = self.node.publisher(ros2.TF_TOPIC, ros2.TF_MESSAGE)
         self._commands = session.declare_subscriber(
@@ -96,15 +96,25 @@ class Ros2Face:
         if link is not None:
             for entity in link.entities():
                 self._listened.pop(entity, None)
+                listener = self._listeners.pop(entity, None)
+                if listener is not None:
+                    listener.undeclare()
                 entity.undeclare()
 
-    def _heard(self, publisher: ros2.Ros2Publisher, now: float) -> bool:
-        """Whether anyone subscribes to the publisher's topic, checked at most every
-        MATCH_RECHECK: nothing is encoded for a topic nobody reads."""
-        checked = self._listened.get(publisher)
-        if checked is None or now >= checked[0]:
-            checked = self._listened[publisher] = (now + MATCH_RECHECK, publisher.matched)
-        return checked[1]
+    def _heard(self, publisher: ros2.Ros2Publisher, now: float = 0.0) -> bool:
+        """Whether anyone subscribes to the publisher's topic: nothing is encoded for a
+        topic nobody reads. A matching listener per publisher keeps the answer (asking
+        Zenoh at each put costs about 30 us in a big world)."""
+        flag = self._listened.get(publisher)
+        if flag is None:
+            flag = self._listened[publisher] = [False]
+
+            def on_matching(status, flag=flag) -> None:
+                flag[0] = status.matching
+
+            self._listeners[publisher] = publisher.zenoh_publisher.declare_matching_listener(
+                zenoh.handlers.Callback(on_matching, indirect=False))
+        return flag[0]
 
     def publish(self, result: StepResult, world: World) -> None:
         """A step's readings as Range messages (right after the step: the readings' rows
@@ -164,6 +174,9 @@ class Ros2Face:
             self._clock.put(ros2.encode_clock(sim_time))
 
     def close(self) -> None:
+        for listener in self._listeners.values():
+            listener.undeclare()
+        self._listeners.clear()
         self._commands.undeclare()
         self.node.close()
 

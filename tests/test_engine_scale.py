@@ -615,14 +615,15 @@ def test_a_slow_sensor_still_lets_the_world_step():
 
 
 class _Recorder:
-    class matching_status:  # noqa: N801 (zenoh's attribute): a subscriber is always there
-        matching = True
-
     def __init__(self, key, sent):
         self.key, self.sent = key, sent
 
     def put(self, data):
         self.sent.append((self.key, data))
+
+    def declare_matching_listener(self, handler):  # a subscriber is always there
+        handler.callback(type("Status", (), {"matching": True})())
+        return self
 
     def undeclare(self):
         pass
