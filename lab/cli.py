@@ -9,25 +9,32 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
+import os
 import sys
 
 from common.errors import WallsimError
 from common.session import Stopped
+from common.wire import clip
+
+MAX_ERROR = 1000  # characters of an error line (a flag's value may be megabytes)
 
 # name -> (module, help); each module has add_arguments(parser) and run(args) -> int
 COMMANDS = {
     "server": ("server.node", "run the simulator server (owns the world)"),
-    "robot": ("robot.node", "run one robot client (the paper's wall follower)"),
+    "robot": ("robot.node", "run robot clients (the paper's wall follower); --count N: a fleet"),
     "view": ("viewer.node", "watch a simulation in the browser (or --snapshot a PNG)"),
     "demo": ("lab.demo", "start a server and N robots, watch them, summarise"),
     "eval": ("lab.eval", "measure the wall follower over many random starts"),
     "map": ("lab.map_tools", "inspect and convert maps"),
     "router": ("lab.router", "run a plain Zenoh router (for sites without zenohd)"),
+    "bench": ("lab.bench", "measure this machine: wallsim bench engine [--json OUT]"),
 }
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # argparse's usage errors: one line, exit 2
+        message = clip(" ".join(message.split()), MAX_ERROR)
         self.exit(2, f"error: {self.prog}: {message}\n")
 
 
@@ -51,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except WallsimError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {clip(str(exc), MAX_ERROR)}", file=sys.stderr)
         return 2
     except Stopped:  # SIGINT or SIGTERM while starting up: a clean stop
         return 0
@@ -59,5 +66,21 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def entry() -> None:
+    """The ``wallsim`` executable: ``main``, then an exit that skips the interpreter's
+    finalisation. Every node has closed its Zenoh session by then; what can remain are
+    Zenoh's native threads releasing Python objects, and one of them taking the GIL while
+    the interpreter finalises aborts the process ("FATAL: exception not rethrown", seen
+    about once in 60 viewer exits). Logs and standard streams are flushed first."""
+    code = main()
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -34,7 +34,7 @@ from common.messages import FOLLOWING, SEARCHING
 from common.processes import start_wallsim, stop
 from common.session import make_config, open_session, wait_for_status
 from robot.pilot import Pilot
-from server.engine import World
+from server.engine import PlacementError, World
 
 EPISODE_ROBOT = "robot0"
 ROBOT_SEED_STRIDE = 1_000_003  # robot k of an episode with seed s draws its start from s + k * this
@@ -72,6 +72,8 @@ class EpisodeRecord:
     collisions: int = 0
     found_wall_at: float | None = None
     tracking_losses: int = 0
+    start_fallback: bool | None = None  # the start is the map's default pose (no free try)
+    start_tries: int | None = None  # random tries the placement took (50: all failed)
 
 
 # ---------------------------------------------------------------------- in one process
@@ -95,8 +97,10 @@ def run_inproc_robots(spec: EpisodeSpec, world_map, description: RobotDescriptio
         placement = _spawn_apart(world, robot_id, description, spec, k)
         pilots[robot_id] = Pilot(description, params)
         pose = placement.pose
-        records[robot_id] = EpisodeRecord(spec, (pose.x, pose.y, pose.theta), robot=robot_id)
-    row_of = {robot_id: row for row, robot_id in enumerate(world.robot_ids)}
+        records[robot_id] = EpisodeRecord(spec, (pose.x, pose.y, pose.theta), robot=robot_id,
+                                          start_fallback=placement.fallback,
+                                          start_tries=placement.tries)
+    rows = [world.row(robot_id) for robot_id in ids]
     while world.sim_time < spec.duration - 1e-9:
         result = world.step_to_next_reading()
         for event in result.collisions:
@@ -105,19 +109,24 @@ def run_inproc_robots(spec: EpisodeSpec, world_map, description: RobotDescriptio
         if result.sim_time > spec.duration + 1e-9:
             break
         poses = world.poses()  # a sample per sensor tick, as the lockstep odometry
-        for robot_id in ids:
-            x, y, theta = poses[row_of[robot_id]]
+        for robot_id, row in zip(ids, rows):
+            x, y, theta = poses[row]
             record = records[robot_id]
             record.t.append(result.sim_time)
             record.xy.append((float(x), float(y)))
             record.heading.append(float(theta))
-        readings: dict[str, list] = {}
-        for r in result.readings:
-            readings.setdefault(r.robot_id, []).append((r.sensor.name, r.stamp, r.range))
-        for robot_id in ids:  # every sonar silent: the robot client has nothing to answer
-            if robot_id in readings:
-                command = pilots[robot_id].step(result.sim_time, readings[robot_id])
-                world.command(robot_id, command.linear, command.angular)
+        readings = result.readings
+        if not len(readings):
+            continue  # every sonar silent: the robot client has nothing to answer
+        names = map(world.sensor_name, readings.sensor.tolist())
+        each: dict[int, list] = {}  # robot row -> its readings (none: nothing to answer)
+        for row, name, stamp, value in zip(readings.robot.tolist(), names,
+                                           readings.stamp.tolist(), readings.range.tolist()):
+            each.setdefault(row, []).append((name, stamp, value))
+        for row, robot_readings in each.items():
+            robot_id = world.robot_id(row)
+            command = pilots[robot_id].step(result.sim_time, robot_readings)
+            world.command(robot_id, command.linear, command.angular)
     for robot_id in ids:
         record, state = records[robot_id], pilots[robot_id].state
         record.found_wall_at = state.wall_found_at
@@ -127,11 +136,16 @@ def run_inproc_robots(spec: EpisodeSpec, world_map, description: RobotDescriptio
 
 
 def _spawn_apart(world: World, robot_id: str, description, spec: EpisodeSpec, k: int):
-    """Robot k from seed robot_seed(seed, k); while its body overlaps an earlier robot's,
-    again from the next seeds (the engine may place robots on top of each other)."""
+    """Robot k from seed robot_seed(seed, k); while its body overlaps an earlier robot's
+    (the engine refuses that, or gives the map's default pose), again from further seeds."""
     for attempt in range(PLACEMENT_ATTEMPTS):
         seed = robot_seed(spec.seed, k) + attempt * ROBOT_SEED_STRIDE * MAX_ROBOTS
-        placement = world.spawn(robot_id, description, region=spec.region, seed=seed)
+        try:
+            placement = world.spawn(robot_id, description, region=spec.region, seed=seed)
+        except PlacementError:
+            if k == 0:
+                raise
+            continue
         pose, others = placement.pose, world.poses()[:-1]
         if not len(others) or np.min(np.hypot(others[:, 0] - pose.x, others[:, 1] - pose.y)) \
                 > 2 * description.radius + 1e-9:
@@ -282,6 +296,13 @@ def run_zenoh_robots(spec: EpisodeSpec, server: LockstepServer, log_path: Path,
     for record in records.values():
         record.tracked = _tracked_at(record)
     return [records[robot_id] for robot_id in ids]
+
+
+def replay_placement(spec: EpisodeSpec, world_map, description: RobotDescription):
+    """The placement a server makes for this episode's robot (the same seed, region and
+    map give the same draws), for transports that do not report it."""
+    return World(world_map).spawn(EPISODE_ROBOT, description, region=spec.region,
+                                  seed=spec.seed)
 
 
 def _tracked_at(record: EpisodeRecord) -> list[bool]:

@@ -5,17 +5,21 @@ is given) and a random heading from its own seed (``--seed K``: episodes K, K+1,
 for ``--duration`` simulated seconds, and is judged from the true pose and the map's
 geometry. ``--transport inproc`` steps the engine and the controller in this process;
 ``zenoh`` runs real ``wallsim server --lockstep`` and ``wallsim robot`` processes. Both give
-the same trajectories for the same seed (with ``--robots 1``: over Zenoh, more robots join
-the world as their processes come up).
+the same trajectories for the same seed. Each episode also records how its start was found
+(``start_fallback``: the map's default pose after the random tries failed; ``start_tries``),
+the table shows it and a run whose starts fell back says so on stderr. The map is loaded
+once and handed to the worker processes.
 
 Beyond the paper: ``--robots K`` puts K robots in each episode's world (robot k from its own
-start; metrics per robot, the summary over every robot), ``--follow`` asks for a wall
-(``any``, the paper's, ``outer``, ``inner``, ``left``, ``right``: the controller's ``follow``
-parameter) and reports whether the robot followed that one.
+start; metrics per robot, the summary over every robot; over Zenoh, the robots join the
+world as their processes come up), ``--follow`` asks for a wall (``any``, the paper's,
+``outer``, ``inner``, ``left``, ``right``: the controller's ``follow`` parameter) and reports
+whether the robot followed that one, ``--sensor-noise`` adds range noise to every sonar.
 """
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import math
@@ -27,17 +31,21 @@ from pathlib import Path
 
 import msgspec
 
+from common import args as flags
 from common.args import add_region_arguments, region_from_args, resolve_map
 from common.description import load_description
 from common.errors import WallsimError
-from common.maps import load_map
+from common.maps import WorldMap, load_map
 from common.processes import free_endpoint
+from common.wire import echo
 from lab.episodes import (
     EpisodeRecord,
     EpisodeSpec,
     LockstepServer,
     as_arrays,
     headings,
+    replay_placement,
+    robot_seed,
     run_inproc_robots,
     run_zenoh_robots,
     start_pose,
@@ -46,41 +54,51 @@ from lab.metrics import Limits, Trajectory, episode_metrics, summarize
 from robot.controller import FOLLOW_CHOICES, load_params, with_follow
 from server.faults import parse_fault
 
-EPISODE_KEYS = ("seed", "start", "success", "collisions", "found_wall_at", "wall",
-                "time_in_band", "time_in_limits", "mean_abs_error", "tracking_losses", "laps",
-                "distance_travelled", "robot", "wall_kind", "wall_side", "on_obstacle",
-                "settled_at", "as_asked")
+MAX_EPISODES = 1_000_000
+MAX_JOBS = 256
+MAX_ROBOTS = 1000  # robots in one episode's world (lab/episodes.py MAX_ROBOTS)
+
+EPISODE_KEYS = ("seed", "start", "start_fallback", "start_tries", "success", "collisions",
+                "found_wall_at", "wall", "time_in_band", "time_in_limits", "mean_abs_error",
+                "tracking_losses", "laps", "distance_travelled", "robot", "wall_kind",
+                "wall_side", "on_obstacle", "settled_at", "as_asked")
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--map", required=True, metavar="PATH")
-    parser.add_argument("--description", default=None, metavar="FILE",
+    parser.add_argument("--map", required=True, type=flags.input_file, metavar="PATH")
+    parser.add_argument("--description", type=flags.input_file, default=None, metavar="FILE",
                         help="robot description (default: the shipped robot)")
-    parser.add_argument("--params", default=None, metavar="FILE",
+    parser.add_argument("--params", type=flags.input_file, default=None, metavar="FILE",
                         help="wall follower parameters (default: the shipped ones)")
-    parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--duration", type=float, default=300.0, metavar="SIM_S")
-    parser.add_argument("--seed", type=int, default=0, metavar="K")
+    parser.add_argument("--episodes", type=flags.integer(1, MAX_EPISODES), default=20,
+                        help=f"in [1, {MAX_EPISODES}] (default %(default)s)")
+    parser.add_argument("--duration", type=flags.number(0.1, 1e6, unit="s"),
+                        default=300.0, metavar="SIM_S", help="simulated seconds per episode, "
+                        "in [0.1, 1e6] (default %(default)s)")
+    parser.add_argument("--seed", type=flags.seed, default=0, metavar="K",
+                        help="the first episode's seed, in [0, 2^63) (episodes K, K+1, ...)")
     add_region_arguments(parser)
     parser.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
-    parser.add_argument("--jobs", type=int, default=1, metavar="J",
+    parser.add_argument("--jobs", type=flags.integer(1, MAX_JOBS), default=1, metavar="J",
                         help="episodes run side by side (processes; servers for zenoh)")
     parser.add_argument("--fault", action="append", default=[], metavar="SENSOR:KIND@T[:ARG]",
                         help="a sensor fault from T simulated seconds into each episode: "
                         "silent, stuck, noisy@T:STD, dropout@T:P (ROBOT:SENSOR:KIND@T[:ARG] "
                         "also accepted); repeatable")
-    parser.add_argument("--sensor-noise", default=None, metavar="FIELD=VALUE,...",
-                        help="range noise on every sensor of the description: noise_std, "
-                        "noise_proportional, dropout_probability, outlier_probability "
-                        "(e.g. noise_std=0.02,dropout_probability=0.05)")
-    parser.add_argument("--robots", type=int, default=1, metavar="K",
-                        help="robots in each episode's world, each from its own start")
+    parser.add_argument("--sensor-noise", type=sensor_noise, default={},
+                        metavar="FIELD=VALUE,...", help="range noise on every sensor of the "
+                        "description: noise_std (m, in [0, 100]), noise_proportional, "
+                        "dropout_probability, outlier_probability (each in [0, 1]), e.g. "
+                        "noise_std=0.02,dropout_probability=0.05")
+    parser.add_argument("--robots", type=flags.integer(1, MAX_ROBOTS), default=1, metavar="K",
+                        help=f"robots in each episode's world, each from its own start, in "
+                        f"[1, {MAX_ROBOTS}] (default 1)")
     parser.add_argument("--follow", choices=FOLLOW_CHOICES, default=None,
                         help="the wall to follow (default: the params file's, 'any' as the "
                         "paper: the first one met)")
-    parser.add_argument("--json", default=None, metavar="OUT")
-    parser.add_argument("--csv", default=None, metavar="OUT")
-    parser.add_argument("--plot", default=None, metavar="OUT.png")
+    parser.add_argument("--json", type=flags.output_file, default=None, metavar="OUT")
+    parser.add_argument("--csv", type=flags.output_file, default=None, metavar="OUT")
+    parser.add_argument("--plot", type=flags.output_file, default=None, metavar="OUT.png")
     parser.add_argument("--log-dir", default=None, help="zenoh transport: process logs")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -93,26 +111,26 @@ def _fault_texts(faults: list[str]) -> list[str]:
 
 
 NOISE_FIELDS = ("noise_std", "noise_proportional", "dropout_probability", "outlier_probability")
+MAX_NOISE_STD = 100.0  # m
 
 
-def sensor_noise(text: str | None) -> dict[str, float]:
-    """``--sensor-noise noise_std=0.02,dropout_probability=0.05`` as a dict (checked)."""
-    if not text:
-        return {}
+def sensor_noise(text: str) -> dict[str, float]:
+    """An argparse type: ``noise_std=0.02,dropout_probability=0.05`` as a dict (checked)."""
     noise = {}
-    for item in text.split(","):
+    for item in text.split(",") if text else ():
         name, _, value = item.partition("=")
         name = name.strip()
         if name not in NOISE_FIELDS:
-            raise WallsimError("--sensor-noise", f"unknown field {name!r} (known: "
-                               f"{', '.join(NOISE_FIELDS)})")
+            raise argparse.ArgumentTypeError(f"unknown field {echo(name, 40)} (known: "
+                                             f"{', '.join(NOISE_FIELDS)})")
         try:
             number = float(value)
         except ValueError:
             number = math.nan
-        if not (math.isfinite(number) and number >= 0 and (name == "noise_std" or number <= 1)):
-            raise WallsimError("--sensor-noise", f"{name}: expected a number >= 0"
-                               f"{'' if name == 'noise_std' else ' and <= 1'}, got {value!r}")
+        high = MAX_NOISE_STD if name == "noise_std" else 1.0
+        if not (math.isfinite(number) and 0 <= number <= high):
+            raise argparse.ArgumentTypeError(f"{name}: expected a number in [0, {high:g}], "
+                                             f"got {echo(value, 40)}")
         noise[name] = number
     return noise
 
@@ -132,13 +150,24 @@ def _validate(args):
         raise WallsimError("--duration", f"expected a positive number, got {args.duration}")
     if args.jobs < 1:
         raise WallsimError("--jobs", f"expected at least 1, got {args.jobs}")
-    if args.robots < 1:
-        raise WallsimError("--robots", f"expected at least 1, got {args.robots}")
-    if args.seed < 0:
-        raise WallsimError("--seed", f"expected a non-negative integer, got {args.seed}")
+    if not 1 <= args.robots <= MAX_ROBOTS:
+        raise WallsimError("--robots", f"expected 1 to {MAX_ROBOTS}, got {args.robots}")
+    if args.seed + args.episodes - 1 + robot_seed(0, args.robots - 1) > flags.SEED_MAX:
+        raise WallsimError("--seed", f"with --robots {args.robots}, the robots' seeds go "
+                           "beyond 2^63")
+    if args.seed < 0 or args.seed + args.episodes > flags.SEED_MAX + 1:
+        raise WallsimError("--seed", f"the episodes' seeds K .. K + {args.episodes - 1} must "
+                           f"be in [0, 2^63), got K = {args.seed}")
     region = region_from_args(args)
+    if args.log_dir is not None:
+        try:
+            Path(args.log_dir).mkdir(parents=True, exist_ok=True)
+        except (OSError, ValueError) as exc:
+            raise WallsimError("--log-dir", f"cannot make the folder: "
+                               f"{getattr(exc, 'strerror', None) or exc}") from None
     map_path = resolve_map(args.map)
     world_map = load_map(map_path)
+    _check_region(region, world_map)
     if args.plot:
         try:
             import matplotlib  # noqa: F401
@@ -148,26 +177,47 @@ def _validate(args):
     return map_path, world_map, region
 
 
+def _check_region(region, world_map) -> None:
+    """A start region that misses the map entirely can only ever give the default pose."""
+    if region is None:
+        return
+    xmin, ymin, xmax, ymax = world_map.bounds
+    (x0, x1), (y0, y1) = region.x, region.y
+    if x1 < xmin or x0 > xmax or y1 < ymin or y0 > ymax:
+        raise WallsimError("--x-range/--y-range",
+                           f"the region x {x0:g} .. {x1:g}, y {y0:g} .. {y1:g} lies outside "
+                           f"the map {world_map.name!r} (x {xmin:g} .. {xmax:g}, "
+                           f"y {ymin:g} .. {ymax:g})")
+
+
 def run(args) -> int:
     map_path, world_map, region = _validate(args)
-    noise = sensor_noise(args.sensor_noise)
-    description = with_sensor_noise(load_description(args.description), noise)
+    description = with_sensor_noise(load_description(args.description), args.sensor_noise)
+    if not description.sensors:
+        raise WallsimError(args.description, "sensors: the wall follower needs at least one "
+                           "sonar, got none")
     params = with_follow(load_params(args.params), args.follow)
     faults = _fault_texts(args.fault)
     specs = [EpisodeSpec(i, args.seed + i, args.duration, region, args.robots)
              for i in range(args.episodes)]
     progress = Progress(len(specs), enabled=not args.quiet and sys.stderr.isatty())
     if args.transport == "inproc":
-        records = _run_inproc_all(specs, map_path, args, faults, progress)
+        records = _run_inproc_all(specs, world_map, args, faults, progress)
     else:
         records = _run_zenoh_all(specs, map_path, args, faults, progress)
+        for robots in records:  # the server does not report it; the same draws replay it
+            placement = replay_placement(robots[0].spec, world_map, description)
+            robots[0].start_fallback, robots[0].start_tries = placement.fallback, placement.tries
     progress.done()
     records = [record for robots in records for record in robots]  # episode, then robot
     limits = Limits.for_params(params, min(s.max_range for s in description.sensors))
     episodes = [_episode(record, world_map, limits, params.follow) for record in records]
     summary = summarize([metrics for _, metrics in episodes])
-    summary["robots_per_episode"] = args.robots
+    summary["start_fallbacks"] = sum(bool(r.start_fallback) for r in records)
+    if args.robots > 1:
+        summary["robots_per_episode"] = args.robots
     print(format_table(episodes, summary, args.robots > 1))
+    _warn_fallbacks(summary["start_fallbacks"], len(records), world_map)
     report = {"map": str(args.map), "transport": args.transport, "duration": args.duration,
               "follow": params.follow, "robots": args.robots,
               "episodes": [row for row, _ in episodes], "summary": summary}
@@ -188,7 +238,9 @@ def _episode(record: EpisodeRecord, world_map, limits: Limits, follow: str = "an
                               collisions=record.collisions,
                               tracking_losses=record.tracking_losses,
                               found_wall_at=record.found_wall_at, follow=follow)
-    row = {"seed": record.spec.seed, "start": start_pose(record), "success": metrics.success,
+    row = {"seed": record.spec.seed, "start": start_pose(record),
+           "start_fallback": record.start_fallback, "start_tries": record.start_tries,
+           "success": metrics.success,
            "collisions": metrics.collisions, "found_wall_at": metrics.found_wall_at,
            "wall": metrics.wall, "time_in_band": metrics.time_in_band,
            "time_in_limits": metrics.time_in_limits, "mean_abs_error": metrics.mean_abs_error,
@@ -204,9 +256,25 @@ def _episode(record: EpisodeRecord, world_map, limits: Limits, follow: str = "an
 _worker_state: dict = {}
 
 
-def _init_worker(map_path: str, description_path, params_path, faults: list[str],
+def _warn_fallbacks(count: int, total: int, world_map) -> None:
+    if not count:
+        return
+    spawn = world_map.spawn
+    where = f"the map's default pose ({spawn.x:g}, {spawn.y:g})"
+    if count == total:
+        print(f"warning: every start ({count} of {total}) fell back to {where}: the start "
+              "region has no free place for the robot", file=sys.stderr)
+    else:
+        print(f"warning: {count} of {total} starts fell back to {where}", file=sys.stderr)
+
+
+def _init_worker(world_map, description_path, params_path, faults: list[str],
                  follow: str | None = None, noise: dict | None = None) -> None:
-    _worker_state.update(world_map=load_map(map_path),
+    """A worker's state; ``world_map`` is the parent's WorldMap (pickled: the map is loaded
+    once per eval) or a path to load."""
+    if not isinstance(world_map, WorldMap):
+        world_map = load_map(world_map)
+    _worker_state.update(world_map=world_map,
                          description=with_sensor_noise(load_description(description_path),
                                                        noise or {}),
                          params=with_follow(load_params(params_path), follow),
@@ -218,9 +286,8 @@ def _run_one_inproc(spec: EpisodeSpec) -> list[EpisodeRecord]:
     return run_inproc_robots(spec, s["world_map"], s["description"], s["params"], s["faults"])
 
 
-def _run_inproc_all(specs, map_path, args, faults, progress) -> list[list[EpisodeRecord]]:
-    init = (str(map_path), args.description, args.params, faults, args.follow,
-            sensor_noise(args.sensor_noise))
+def _run_inproc_all(specs, world_map, args, faults, progress) -> list[list[EpisodeRecord]]:
+    init = (world_map, args.description, args.params, faults, args.follow, args.sensor_noise)
     if args.jobs == 1:
         _init_worker(*init)
         records = []
@@ -241,9 +308,8 @@ def _run_zenoh_all(specs, map_path, args, faults, progress) -> list[list[Episode
     log_dir = Path(args.log_dir or tempfile.mkdtemp(prefix="wallsim-eval-"))
     log_dir.mkdir(parents=True, exist_ok=True)
     description = Path(args.description) if args.description else None
-    noise = sensor_noise(args.sensor_noise)
-    if noise:  # the robot processes read the noisy description from a file
-        noisy = with_sensor_noise(load_description(args.description), noise)
+    if args.sensor_noise:  # the robot processes read the noisy description from a file
+        noisy = with_sensor_noise(load_description(args.description), args.sensor_noise)
         description = log_dir / "description.yaml"
         description.write_bytes(msgspec.yaml.encode(noisy))
     params = Path(args.params) if args.params else None
@@ -322,13 +388,14 @@ def _fmt(value, spec: str = ".2f", scale: float = 1.0, unit: str = "") -> str:
 
 def format_table(episodes, summary: dict, robots: bool = False) -> str:
     head = (f"{'seed':>5} {'robot':>7} " if robots else f"{'seed':>5} ") + (
-            f"{'ok':>3} {'bumps':>5} {'found':>7} {'wall':>7} {'band':>7} "
-            f"{'limits':>7} {'err':>6} {'lost':>4} {'laps':>5} {'dist':>7}")
+            f"{'start':>7} {'ok':>3} {'bumps':>5} {'found':>7} {'wall':>7} "
+            f"{'band':>7} {'limits':>7} {'err':>6} {'lost':>4} {'laps':>5} {'dist':>7}")
     lines = [head, "-" * len(head)]
     for row, _ in episodes:
         who = f"{row['seed']:>5} {row['robot']:>7}" if robots else f"{row['seed']:>5}"
         lines.append(
-            f"{who} {'yes' if row['success'] else 'NO':>3} {row['collisions']:>5} "
+            f"{who} {_start_words(row):>7} {'yes' if row['success'] else 'NO':>3} "
+            f"{row['collisions']:>5} "
             f"{_fmt(row['found_wall_at'], '.1f', unit='s'):>7} {row['wall'] or '-':>7} "
             f"{_fmt(row['time_in_band'], '.1f', 100, '%'):>7} "
             f"{_fmt(row['time_in_limits'], '.1f', 100, '%'):>7} "
@@ -338,7 +405,8 @@ def format_table(episodes, summary: dict, robots: bool = False) -> str:
     s = summary
     lines.append(
         f"episodes {s['episodes']}, success rate {_fmt(s['success_rate'], '.1f', 100, '%')}, "
-        f"collisions {s['collisions']}, tracking losses {s['tracking_losses']}; medians: "
+        f"collisions {s['collisions']}, tracking losses {s['tracking_losses']}, "
+        f"start fallbacks {s.get('start_fallbacks', 0)}; medians: "
         f"found at {_fmt(s['median_found_wall_at'], '.1f', unit=' s')}, "
         f"in band {_fmt(s['median_time_in_band'], '.1f', 100, '%')}, "
         f"in limits {_fmt(s['median_time_in_limits'], '.1f', 100, '%')}, "
@@ -359,6 +427,15 @@ def format_table(episodes, summary: dict, robots: bool = False) -> str:
     if extra:
         lines.append("; ".join(extra))
     return "\n".join(lines)
+
+
+def _start_words(row: dict) -> str:
+    """How the start was found: "try N" (the Nth random try was free) or "DEFAULT" (none
+    was: the map's default pose)."""
+    if row.get("start_fallback"):
+        return "DEFAULT"
+    tries = row.get("start_tries")
+    return "-" if not tries else f"try {tries}"
 
 
 def write_csv(path: Path, rows: list[dict]) -> None:

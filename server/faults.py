@@ -25,15 +25,17 @@ from __future__ import annotations
 import math
 import re
 import zlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
 from common.errors import WallsimError
+from common.wire import echo
 
 KINDS = ("silent", "stuck", "noisy", "dropout")
-NEEDS_ARG = {"noisy": "STD (metres, >= 0)", "dropout": "P (a probability, 0..1)"}
+MAX_NOISE_STD = 100.0  # m: a noisy fault's std at most
+NEEDS_ARG = {"noisy": "STD (metres, 0..100)", "dropout": "P (a probability, 0..1)"}
 _FORM = re.compile(r"^(?P<robot>[^:]+):(?P<sensor>[^:]+):(?P<kind>[a-z_]+)@(?P<at>[^@:]+)"
                    r"(?::(?P<arg>[^:@]+))?$")
 FORM = "ROBOT:SENSOR:KIND@T[:ARG]"
@@ -67,16 +69,19 @@ def make_fault(robot: str, sensor: str, kind: str, after: float, arg: float | No
                source: str = "--fault") -> Fault:
     """A checked Fault; WallsimError(source, ...) names what is wrong."""
     if kind not in KINDS:
-        raise WallsimError(source, f"unknown fault kind {kind!r} (known: {', '.join(KINDS)})")
+        raise WallsimError(source, f"unknown fault kind {echo(kind)} (known: "
+                           f"{', '.join(KINDS)})")
     if not (isinstance(after, (int, float)) and math.isfinite(after) and after >= 0):
-        raise WallsimError(source, f"T must be a non-negative number of seconds, got {after!r}")
+        raise WallsimError(source, f"T must be a non-negative number of seconds, got "
+                           f"{echo(after)}")
     if kind in NEEDS_ARG:
         if arg is None:
             raise WallsimError(source, f"{kind} needs an argument: {kind}@T:{NEEDS_ARG[kind]}")
-        if not (math.isfinite(arg) and arg >= 0 and (kind != "dropout" or arg <= 1)):
-            raise WallsimError(source, f"{kind}: expected {NEEDS_ARG[kind]}, got {arg!r}")
+        high = 1.0 if kind == "dropout" else MAX_NOISE_STD
+        if not (isinstance(arg, (int, float)) and math.isfinite(arg) and 0 <= arg <= high):
+            raise WallsimError(source, f"{kind}: expected {NEEDS_ARG[kind]}, got {echo(arg)}")
     elif arg is not None:
-        raise WallsimError(source, f"{kind} takes no argument, got {arg!r}")
+        raise WallsimError(source, f"{kind} takes no argument, got {echo(arg)}")
     if not sensor:
         raise WallsimError(source, "SENSOR: expected a sensor name")
     return Fault(robot, sensor, kind, float(after), None if arg is None else float(arg))
@@ -86,14 +91,14 @@ def parse_fault(text: str) -> Fault:
     match = _FORM.match(text)
     if not match:
         raise WallsimError("--fault", f"expected {FORM} (e.g. *:left:silent@30, "
-                           f"*:left:dropout@10:0.3), got {text!r}")
+                           f"*:left:dropout@10:0.3), got {echo(text)}")
     if match["kind"] not in KINDS:
-        raise WallsimError("--fault", f"unknown fault kind {match['kind']!r} (known: "
+        raise WallsimError("--fault", f"unknown fault kind {echo(match['kind'])} (known: "
                            f"{', '.join(KINDS)})")
     after = _number(match["at"])
     if not math.isfinite(after) or after < 0:
         raise WallsimError("--fault", f"T must be a non-negative number of seconds, got "
-                           f"{match['at']!r}")
+                           f"{echo(match['at'])}")
     arg = None if match["arg"] is None else _number(match["arg"])
     return make_fault(match["robot"], match["sensor"], match["kind"], after, arg)
 
@@ -131,13 +136,17 @@ def corrupt(value: float, speaks: bool, kind: str | None, arg: float | None, hel
 
 # --------------------------------------------------------------------------- the engine's side
 class ReadingFaults:
-    """The faults of a world and the state they need, applied to the engine's readings."""
+    """The faults of a world and the state they need, applied to the readings the engine
+    made (``World._sense``), one reading at a time. ``silent`` faults from the command line
+    never reach it: the engine's kernel silences those sensors (``_s_silent_at``), so a
+    world with no other fault, and no sensor with more range noise, never calls ``apply``.
+    """
 
     def __init__(self, faults: Iterable[Fault] = (), seed: int = 0):
         self.faults = list(faults)       # from the command line: every robot they name
         self.runtime: dict[str, list[Fault]] = {}  # set at run time, per robot id
+        self._hooked = [f for f in self.faults if f.kind != "silent"]  # the engine does those
         self.reset(seed)
-        self.noisy_sensors = False
 
     def reset(self, seed: int) -> None:
         """A new world: fresh generators from ``seed``, no held values, no runtime faults."""
@@ -146,13 +155,19 @@ class ReadingFaults:
         self._rngs: dict[tuple[str, str], np.random.Generator] = {}
         self._held: dict[tuple[str, str], float] = {}  # stuck: the value read at T
 
-    def watch(self, sensors: Sequence) -> None:
-        """The world's sensors changed (spawn, remove): is any description noisy?"""
-        self.noisy_sensors = any(_noise_of(s) != (0.0, 0.0, 0.0) for s in sensors)
-
     @property
     def active(self) -> bool:
-        return bool(self.faults or self.runtime or self.noisy_sensors)
+        """Any fault for ``apply`` to look at (not counting the engine's silent ones)."""
+        return bool(self._hooked or self.runtime)
+
+    @property
+    def every_robot(self) -> bool:
+        """A command-line fault (other than silent) names ``*``: every robot may have one."""
+        return any(f.robot == "*" for f in self._hooked)
+
+    def robots(self) -> set[str]:
+        """The ids ``apply`` must look at (besides every robot when ``every_robot``)."""
+        return {f.robot for f in self._hooked if f.robot != "*"} | set(self.runtime)
 
     def set(self, robot_id: str, faults: list[Fault]) -> None:
         """Replace the run-time faults of one robot (an empty list clears them)."""
@@ -191,29 +206,32 @@ class ReadingFaults:
             rng = self._rngs[key] = np.random.default_rng(words)
         return rng
 
-    def apply(self, now: float, readings: Iterable[tuple[int, str, object, float]],
-              values: np.ndarray, speaks: np.ndarray) -> None:
-        """In place: ``readings`` gives, for the j-th due sensor, (j, robot id, its
-        SensorDescription, its robot's spawn time)."""
-        for j, robot_id, sensor, spawned in readings:
-            key = (robot_id, sensor.name)
-            fault = self._active_fault(robot_id, sensor.name, now - spawned)
-            noise = _noise_of(sensor)
-            if fault is None and noise == (0.0, 0.0, 0.0):
-                continue
-            kind = fault.kind if fault is not None else None
-            if kind != "stuck":
-                self._held.pop(key, None)
-            value, speak = corrupt(float(values[j]), bool(speaks[j]),
-                                   None if kind == "stuck" else kind,
-                                   fault.arg if fault is not None else None, math.inf, noise,
-                                   sensor.min_range, sensor.max_range, self._rng(key))
-            if kind == "stuck":  # the first reading under the fault is the one it repeats
-                value = self._held.setdefault(key, value)
-            values[j], speaks[j] = value, speak
+    def apply(self, robot_id: str, sensor, age: float, value: float) -> tuple[float, bool]:
+        """One reading of ``sensor`` (a SensorDescription) of ``robot_id``, ``age`` s after
+        its spawn, through the description's range noise and the fault in force: the value
+        and whether it is published."""
+        key = (robot_id, sensor.name)
+        fault = self._active_fault(robot_id, sensor.name, age)
+        noise = noise_of(sensor)
+        if fault is None and noise == NO_NOISE:
+            self._held.pop(key, None)
+            return value, True
+        kind = fault.kind if fault is not None else None
+        if kind != "stuck":
+            self._held.pop(key, None)
+        value, speak = corrupt(value, True, None if kind == "stuck" else kind,
+                               fault.arg if fault is not None else None, math.inf, noise,
+                               sensor.min_range, sensor.max_range, self._rng(key))
+        if kind == "stuck":  # the first reading under the fault is the one it repeats
+            value = self._held.setdefault(key, value)
+        return value, speak
 
 
-def _noise_of(sensor) -> tuple[float, float, float]:
-    return (float(getattr(sensor, "noise_proportional", 0.0)),
-            float(getattr(sensor, "dropout_probability", 0.0)),
-            float(getattr(sensor, "outlier_probability", 0.0)))
+NO_NOISE = (0.0, 0.0, 0.0)
+
+
+def noise_of(sensor) -> tuple[float, float, float]:
+    """A description's range noise beyond ``noise_std``: (proportional std, dropout
+    probability, outlier probability)."""
+    return (float(sensor.noise_proportional), float(sensor.dropout_probability),
+            float(sensor.outlier_probability))

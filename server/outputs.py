@@ -1,6 +1,11 @@
-"""Every stream the server publishes: each robot's sonars, odometry and collisions, and the
-clock. Publishers are declared when a body is made and undeclared when it goes, so that a
-subscriber's matching status follows the world.
+"""Every stream the server publishes: each robot's sonars (one ``Range`` per sonar, and one
+``SonarScan`` with all of a tick's readings), odometry and collisions, and the clock.
+
+Publishers are declared when a body is made and undeclared when it goes, so that a
+subscriber's matching status follows the world. Free-running, a stream is encoded and sent
+only while something subscribes to it (``Heard``: Zenoh tells each publisher when): a fleet
+listening to its robots' scans costs one put per robot per tick, not one per sonar. In lockstep everything is sent.
+Collisions are rare: they go out with ``session.put``, no publisher declared.
 """
 
 from __future__ import annotations
@@ -11,29 +16,63 @@ from dataclasses import dataclass
 import zenoh
 
 from common import keys
-from common.messages import ULTRASOUND, Clock, Collision, Odometry, Range, RobotDescription, encode
+from common.messages import (
+    ULTRASOUND,
+    Clock,
+    Collision,
+    Odometry,
+    Range,
+    RobotDescription,
+    SonarScan,
+    encode,
+)
 from server.engine import StepResult, World
 
 log = logging.getLogger("wallsim.server")
+
+
+
+class Heard:
+    """A publisher and whether anything subscribes to it, kept up to date by a Zenoh
+    matching listener (on Zenoh's own thread: ``indirect=False``, no Python thread), so
+    the hot path reads a flag. Asking ``matching_status`` instead costs about 30 us per
+    put in a world of 1,000 robots: most of the server's time. A new subscriber gets the
+    samples from the moment its declaration reaches the server."""
+
+    __slots__ = ("publisher", "matched", "_listener")
+
+    def __init__(self, publisher: zenoh.Publisher):
+        self.publisher, self.matched = publisher, False  # a match is reported at once
+        self._listener = publisher.declare_matching_listener(
+            zenoh.handlers.Callback(self._on_matching, indirect=False))
+
+    def _on_matching(self, status) -> None:
+        self.matched = status.matching
+
+    def undeclare(self) -> None:
+        self._listener.undeclare()
+        self.publisher.undeclare()
 
 
 @dataclass
 class RobotLink:
     """A robot's publishers (kept referenced: dropping one undeclares it)."""
 
-    sonars: dict[str, zenoh.Publisher]
-    odom: zenoh.Publisher
-    collision: zenoh.Publisher
+    sonars: dict[str, Heard]
+    scan: Heard
+    odom: Heard
+    frame: dict[str, str]  # sensor name -> its Range frame_id, made once
     odom_seq: int = 0
 
-    def publishers(self) -> list[zenoh.Publisher]:
-        return [*self.sonars.values(), self.odom, self.collision]
+    def heards(self) -> list[Heard]:
+        return [*self.sonars.values(), self.scan, self.odom]
 
 
 class Outputs:
     def __init__(self, session: zenoh.Session, prefix: str,
-                 congestion: zenoh.CongestionControl):
+                 congestion: zenoh.CongestionControl, always: bool = False):
         self.session, self.prefix, self.congestion = session, prefix, congestion
+        self.always = always  # lockstep: send every stream, listened to or not
         self.links: dict[str, RobotLink] = {}
         self._clock = session.declare_publisher(keys.clock_key(prefix))
 
@@ -45,17 +84,22 @@ class Outputs:
         without them). All or nothing: a failure undeclares what was declared."""
         p, declared = self.prefix, []
 
-        def publisher(key: str) -> zenoh.Publisher:
-            declared.append(self.session.declare_publisher(key,
-                                                           congestion_control=self.congestion))
+        def publisher(key: str) -> Heard:
+            entity = self.session.declare_publisher(key, congestion_control=self.congestion)
+            try:
+                declared.append(Heard(entity))
+            except BaseException:
+                entity.undeclare()
+                raise
             return declared[-1]
 
         try:
             self.links[robot_id] = RobotLink(
                 sonars={s.name: publisher(keys.sonar_key(p, robot_id, s.name))
                         for s in description.sensors},
+                scan=publisher(keys.sonars_key(p, robot_id)),
                 odom=publisher(keys.odom_key(p, robot_id)),
-                collision=publisher(keys.collision_key(p, robot_id)))
+                frame={s.name: f"{robot_id}/{s.name}" for s in description.sensors})
         except BaseException:
             for entity in declared:
                 entity.undeclare()
@@ -64,38 +108,62 @@ class Outputs:
     def remove_robot(self, robot_id: str) -> None:
         link = self.links.pop(robot_id, None)
         if link is not None:
-            for publisher in link.publishers():
-                publisher.undeclare()
+            for heard in link.heards():
+                heard.undeclare()
 
-    def publish(self, result: StepResult) -> None:
-        """A step's readings and collision events, each on its robot's keys."""
-        for reading in result.readings:
-            link = self.links.get(reading.robot_id)
-            if link is None:
-                continue
-            s = reading.sensor
-            message = Range(reading.stamp, reading.seq, f"{reading.robot_id}/{s.name}",
-                            ULTRASOUND, s.field_of_view, s.min_range, s.max_range, reading.range)
-            link.sonars[s.name].put(encode(message))
+    def publish(self, result: StepResult, world: World) -> None:
+        """A step's readings and collision events, each on its robot's keys (right after
+        the step: the readings' rows are the world's rows until it changes)."""
+        readings = result.readings
+        always = self.always
+        ids, sensors = world.robot_id, world.sensor
+        scans: dict[int, tuple] = {}  # robot row -> (link, stamp, seq, names, ranges)
+        for row, s, seq, stamp, value in zip(readings.robot.tolist(), readings.sensor.tolist(),
+                                             readings.seq.tolist(), readings.stamp.tolist(),
+                                             readings.range.tolist()):
+            scan = scans.get(row)
+            if scan is None:
+                link = self.links.get(ids(row))
+                if link is None:
+                    continue
+                scan = scans[row] = (link, stamp, [seq], [], [])
+            link = scan[0]
+            sensor = sensors(s)
+            name = sensor.name
+            scan[2][0] = max(scan[2][0], seq)
+            scan[3].append(name)
+            scan[4].append(value)
+            heard = link.sonars[name]
+            if always or heard.matched:
+                heard.publisher.put(encode(Range(
+                    stamp, seq, link.frame[name], ULTRASOUND, sensor.field_of_view,
+                    sensor.min_range, sensor.max_range, value)))
+        for link, stamp, seq, names, ranges in scans.values():
+            if always or link.scan.matched:
+                link.scan.publisher.put(encode(SonarScan(stamp, seq[0], names, ranges)))
         for event in result.collisions:
-            log.info("collision: %s at (%.3f, %.3f), %d so far", event.robot_id, event.x,
-                     event.y, event.count)
-            link = self.links.get(event.robot_id)
-            if link is not None:
-                link.collision.put(encode(Collision(event.stamp, event.x, event.y, event.count)))
+            log.info("collision: %s at (%.3f, %.3f) with %s, %d so far", event.robot_id,
+                     event.x, event.y, event.hit, event.count)
+            if event.robot_id in self.links:
+                self.session.put(keys.collision_key(self.prefix, event.robot_id),
+                                 encode(Collision(event.stamp, event.x, event.y, event.count,
+                                                  event.hit)),
+                                 congestion_control=self.congestion)
 
     def publish_odometry(self, world: World) -> None:
-        now = world.sim_time
-        poses = world.poses()
+        now, always = world.sim_time, self.always
+        poses, velocities = world.poses(), world.velocities()
         for row, robot_id in enumerate(world.robot_ids):
             link = self.links.get(robot_id)
             if link is None:
                 continue
-            linear, angular = world.velocity(robot_id)
-            x, y, theta = poses[row]
-            link.odom.put(encode(Odometry(now, link.odom_seq, float(x), float(y), float(theta),
-                                          linear, angular)))
-            link.odom_seq += 1
+            seq = link.odom_seq
+            link.odom_seq += 1  # counted whether sent or not: a gap says "not listened to"
+            if always or link.odom.matched:
+                x, y, theta = poses[row].tolist()
+                linear, angular = velocities[row].tolist()
+                link.odom.publisher.put(encode(Odometry(now, seq, x, y, theta, linear,
+                                                        angular)))
 
     def publish_clock(self, sim_time: float, realtime_factor: float) -> None:
         self._clock.put(encode(Clock(sim_time, realtime_factor)))

@@ -212,3 +212,52 @@ def test_a_stop_command_overtaken_by_the_delete_is_not_an_error(server):
     while status(session).rejected.get("unknown_robot", 0) == before:
         assert time.monotonic() < deadline, "the unknown robot's command was never counted"
     assert status(session).rejected.get("unknown_robot", 0) == before + 1
+
+
+def test_a_scan_carries_the_ticks_ranges_and_stats_time_the_answers(server):
+    """P/robots/<id>/sonars: one SonarScan a tick with the same values as the Range
+    messages; P/server/stats: answers that name the tick's seq are counted and timed."""
+    from common.messages import ServerStats, SonarScan
+
+    _, _, session = server
+    robot = spawned(session, id="scanner", pose=Pose(2.0, 7.0, math.pi))
+    ranges = Inbox(session, keys.sonar_key(P, robot.id, "*"), Range)
+    scans = Inbox(session, keys.sonars_key(P, robot.id), SonarScan)
+    _, scan = scans.until(lambda s: len(s.names) == 2)
+    assert sorted(scan.names) == ["left", "right"]
+    seen = {}
+    while len(seen) < 2:
+        key, reading = ranges.next()
+        if reading.stamp == scan.stamp:
+            seen[key.rsplit("/", 1)[-1]] = reading
+    for name, value in zip(scan.names, scan.ranges):
+        assert seen[name].range == value or (math.isnan(value) and math.isnan(seen[name].range))
+    assert scan.seq == max(r.seq for r in seen.values())
+
+    def stats() -> ServerStats:
+        kind, data = query(session, keys.stats_key(P))
+        assert kind == "ok"
+        return decode(data, ServerStats)
+
+    before = stats()
+    token = session.liveliness().declare_token(keys.alive_key(P, robot.id))
+    try:
+        answered = 0
+        while answered < 5:  # answer five ticks, as a robot client does
+            _, scan = scans.next()
+            drive(session, robot.id, 0.0, 0.0)  # no seq: applied, not an answer
+            session.put(keys.cmd_vel_key(P, robot.id), encode(Twist(0.0, 0.0, scan.seq)))
+            answered += 1
+        after, deadline = stats(), time.monotonic() + 10
+        while after.answered - before.answered < 4:  # the last answers may still travel
+            assert time.monotonic() < deadline, (before, after)
+            after = stats()
+    finally:
+        token.undeclare()
+    assert after.commands - before.commands >= 8
+    assert sum(after.latency_counts) == after.answered
+    assert len(after.latency_counts) == len(after.latency_edges) + 1
+    assert after.readings > before.readings and after.wall_time > before.wall_time
+    query(session, keys.delete_key(P), DeleteRequest(robot.id))
+    ranges.close()
+    scans.close()
