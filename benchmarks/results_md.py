@@ -365,12 +365,14 @@ def robots_section() -> list[str]:
         "every robot (50 episodes, 200 robot runs).", "",
         table(PAIR_HEAD, rows), "",
         commands("dd_4robots_paper", "dd_4robots_ext"), "",
-        "**To re-measure:** this engine's robots do not see or block each other yet (the "
-        "engine change is another helper's), so these are robots that pass through each "
-        "other, and the collisions counted are with walls. The extended controller's "
-        "`give_way` layer (stop for something close on the right that moves: priority to "
-        "the right) and `avoid` (what the front sonar sees) are built for the other robots; "
-        "their figures come with the engine's robot-robot sensing.", "",
+        "The robots see and block each other (the engine's default; `wallsim server "
+        "--ghost-robots` turns it off, as in STDR): another robot's body is hit by sonar "
+        "rays, and touching it is a collision for both, reported on `.../collision` with "
+        "`hit` the other robot's id. The collisions above count both kinds. The extended "
+        "controller meets the other robots with what it meets walls and obstacles with: "
+        "`avoid` for what the front sonar sees ahead, `give_way` (stop for something close "
+        "on the right that moves: priority to the right) for a robot coming from the "
+        "side.", "",
     ]
 
 
@@ -510,8 +512,104 @@ def noise_section() -> list[str]:
         commands(*(f"dd_noise_{level}_{w}" for level in NOISE for w in ("paper", "ext"))), "",
         "The extended controller's `filter` takes the median of each sonar's last three "
         "readings (one lost echo or outlier is gone; a tenth of a second of lag).", "",
-        "Not done: the laser scanner of the issue's item 7 (it needs the engine's ray "
-        "kernels, being rewritten by another helper).", "",
+        "Not done: the laser scanner of the issue's item 7 (a `LaserScan` sensor cast by the "
+        "engine's kernels, its key and the viewer's drawing).", "",
+    ]
+
+
+def _goal(met: bool | None) -> str:
+    return "-" if met is None else ("**met**" if met else "**not met**")
+
+
+def _summary(name: str) -> dict | None:
+    report = load(name)
+    return report["summary"] if report else None
+
+
+def _success_and_bumps(names, success: float, bumps: int):
+    """(figure, met) for: every run at ``success`` or better, ``bumps`` collisions at most."""
+    found = [(n, _summary(n)) for n in names]
+    if any(s is None for _, s in found):
+        return "not run", None
+    figure = "; ".join(f"{n}: {pct1(s['success_rate'])}, {s['collisions']} collisions"
+                       for n, s in found)
+    met = all(s["success_rate"] >= success and s["collisions"] <= bumps for _, s in found)
+    return figure, met
+
+
+def _on_inner(name: str):
+    """Episodes of d_small on its 1 m inner D (wall1), and of them the successful ones."""
+    report = load(name)
+    if not report:
+        return None
+    rows = report["episodes"]
+    on = [e for e in rows if e["wall"] == "wall1"]
+    return len(rows), len(on), sum(bool(e["success"]) for e in on)
+
+
+def goals_section() -> list[str]:
+    """Issue 10's goals, each with its figure, judged from the JSON."""
+    rows = []
+    figure, met = _success_and_bumps(["dd_obstacles_ext", "dd_obstacles_image_ext"], 0.95, 0)
+    rows.append(["1", "obstacle maps, extended: >= 95 % success, 0 collisions (100 "
+                 "episodes each)", figure, _goal(met)])
+    layouts = [f"layout_{b}_{seed}_ext" for b, seeds in LAYOUT_SEEDS.items() for seed in seeds]
+    figure, met = _success_and_bumps(layouts, 0.95, 0)
+    rows.append(["1", "obstacle layouts never tuned on, extended: the same (30 episodes "
+                 "each)", figure, _goal(met)])
+    s = _summary("dd_4robots_ext")
+    rows.append(["2", "4 robots in `dd`, extended: 0 collisions, >= 95 % of robots "
+                 "successful (50 episodes)",
+                 f"{pct1(s['success_rate'])} of {s['episodes']} robot runs, "
+                 f"{s['collisions']} collisions" if s else "not run",
+                 _goal(s["collisions"] == 0 and s["success_rate"] >= 0.95) if s else "-"])
+    asked = [(f"{m}_follow_{f}", _summary(f"{m}_follow_{f}")) for m in ("dd", "d")
+             for f in ("outer", "inner", "left", "right")]
+    if all(s is not None for _, s in asked):
+        figure = "; ".join(f"{n.replace('_follow_', ' ')}: {pct(s['as_asked_rate'])} "
+                           f"(settled {num(s['median_settled_at'], '.0f', ' s')})"
+                           for n, s in asked)
+        met = all(s["as_asked_rate"] >= 0.95 for _, s in asked)
+    else:
+        figure, met = "not run", None
+    rows.append(["3", "`--follow` on `dd` and `d`: >= 95 % follow the wall asked for, "
+                 "median time to it reported", figure, _goal(met)])
+    figure, met = _success_and_bumps(["dd_silent_left_ext"], 0.95, 1)
+    rows.append(["4", "`--fault left:silent@30` on `dd`, extended: >= 95 % success, at "
+                 "most 1 collision (paper: 56 %, 78)", figure, _goal(met)])
+    for name, how in (("d_small_ext", "extended"),
+                      ("d_small_ext_inner", "extended, `--follow inner`")):
+        counted = _on_inner(name)
+        if counted:
+            total, on, ok = counted
+            rows.append(["5", f"small inner D, {how}: follows the 1 m inner D in >= 90 % "
+                         "of 100 episodes (paper: 70 %, 182 losses, 97 on the outer D)",
+                         f"{on} of {total} on the inner D, {ok} of them successful",
+                         _goal(ok >= 0.9 * total)])
+    for m in ("open_d", "open_d_inner", "open_d_outer"):
+        s = _summary(f"{m}_ext")
+        rows.append(["6", f"open floor `{m}`, extended: >= 95 % success, time to settle "
+                     "reported",
+                     f"{pct1(s['success_rate'])}, settled {num(s['median_settled_at'], '.0f', ' s')}"
+                     if s else "not run", _goal(s["success_rate"] >= 0.95) if s else "-"])
+    noise = [(level, _summary(f"dd_noise_{level}_paper"), _summary(f"dd_noise_{level}_ext"))
+             for level in NOISE]
+    rows.append(["7", "range noise: both controllers at three levels",
+                 "; ".join(f"{level}: paper {pct(a['success_rate'])}, extended "
+                           f"{pct(b['success_rate'])}" for level, a, b in noise if a and b)
+                 or "not run", "**met** (reported)" if all(a and b for _, a, b in noise)
+                 else "-"])
+    rows.append(["7", "a laser scanner (LaserScan on `P/robots/<id>/scan/<name>`, drawn by "
+                 "the viewer)", "not built", "**not met**"])
+    rows.append(["done when", "the viewer shows obstacles, robot-robot collisions, the laser "
+                 "and faulty sensors", "obstacles are walls and are drawn; robot-robot "
+                 "collisions are on `.../collision` (`hit`); nothing in the viewer marks a "
+                 "faulty sensor or a robot-robot contact", "**not met**"])
+    return [
+        "### The issue's goals", "",
+        "Each goal of issue 10 with the figure measured for it (the tables below have the "
+        "rest), judged by this page's script from the JSON.", "",
+        table(["item", "goal", "measured", ""], rows), "",
     ]
 
 
@@ -552,21 +650,12 @@ def overview() -> list[str]:
 
 SPEED = """## Speed
 
-Measured on this machine (2 cores, otherwise idle) by `.venv/bin/python benchmarks/speed.py
---repeats 7` (run by hand, not by this page's script: it measures the machine, and was last
-run before the layers beyond the paper, which the paper's defaults leave out):
-
-| measure | simulated s per wall s | goal |
-|---|---|---|
-| inproc, 1 robot, median of 7 x 120 s episodes | **1911x** | 2,000x (Stage: about 1,000x) |
-| zenoh lockstep, 1 robot, steady rate (marginal between a 30 s and a 120 s episode) | **133x** | 100x |
-| zenoh lockstep, 1 robot, whole 120 s episode including the robot process's start-up | 111x | |
-| inproc, 12 episodes x 300 s, `--jobs 1` | 1781x | |
-| inproc, 12 episodes x 300 s, `--jobs 2` | 2172x (1.22 times `--jobs 1`) | |
-
-(A second run gave 1863x, 128x, 112x, 1676x and 2179x: the figures move by a few percent.)
-Over Zenoh in lockstep, a robot process and the server exchange ten round trips per
-simulated second; `--jobs 2` gives 1.2-1.3 times `--jobs 1` on this 2-core machine.
+The engine's and the loop's speed are measured by `wallsim bench` and reported in
+docs/performance.md (and benchmarks/README.md for `wallsim eval`'s own speed). The layers
+beyond the paper are left out of the paper's defaults (robot/controller.py builds the
+paper's stack when their parameters are off), and the fault and range-noise hook of the
+engine (server/faults.py) is skipped when no fault beyond a command-line `silent` and no
+range noise beyond `noise_std` is set, so the paper's runs cost what they did.
 """
 
 MEASURED = """## What is measured
@@ -610,6 +699,7 @@ def page() -> str:
     ]
     lines += paper_section()
     lines += beyond_head()
+    lines += goals_section()
     lines += overview()
     for section in (obstacles_section, robots_section, follow_section, faults_section,
                     small_d_section, open_section, noise_section):

@@ -62,11 +62,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     render.set_defaults(_map_run=run_render)
 
     obstacles = sub.add_parser("obstacles", help="add obstacles at random on the walls' paths")
-    obstacles.add_argument("source", help="a vector map with a start_region")
-    obstacles.add_argument("out", help="the vector map to write")
-    obstacles.add_argument("--count", type=int, default=6, help="obstacles (default 6)")
-    obstacles.add_argument("--seed", type=int, default=0, help="layout seed (default 0)")
+    obstacles.add_argument("source", type=flags.input_file,
+                           help="a vector map with a start_region")
+    obstacles.add_argument("out", type=flags.output_file, help="the vector map to write")
+    obstacles.add_argument("--count", type=flags.integer(1, MAX_OBSTACLES), default=6,
+                           help=f"obstacles, in [1, {MAX_OBSTACLES}] (default 6)")
+    obstacles.add_argument("--seed", type=flags.seed, default=0,
+                           help="layout seed, in [0, 2^63) (default 0)")
     obstacles.set_defaults(_map_run=run_obstacles)
+
+
+MAX_OBSTACLES = 100
 
 
 def run(args: argparse.Namespace) -> int:

@@ -17,7 +17,7 @@ import numpy as np
 import shapely
 
 from common.errors import WallsimError
-from common.maps import WorldMap, load_map
+from common.maps import MapLimits, WorldMap, load_map
 from common.maps.schema import VectorMapSpec, decode_spec, parse_yaml, read_bytes
 from lab.metrics import wall_regions
 
@@ -84,11 +84,11 @@ def place_obstacles(world: WorldMap, count: int, seed: int, offset: float = 1.0,
 def with_obstacles(source: Path, count: int, seed: int) -> bytes:
     """The vector map at ``source`` (YAML) with ``count`` obstacles added to its walls."""
     source = Path(source)
-    world = load_map(source)
-    document = parse_yaml(source, read_bytes(source))
+    document = parse_yaml(source, read_bytes(source), MapLimits.from_environment().yaml_nodes)
     if "image" in document:
         raise WallsimError(source, "obstacles are added to vector maps (render it after)")
-    spec = msgspec.to_builtins(decode_spec(source, read_bytes(source), document, VectorMapSpec))
+    world = load_map(source)
+    spec = msgspec.to_builtins(decode_spec(source, document, VectorMapSpec))
     spec["walls"] = [{k: v for k, v in wall.items() if v is not None} for wall in spec["walls"]]
     spec["walls"] += [{"name": name, "polygon": points}
                       for name, points in place_obstacles(world, count, seed)]

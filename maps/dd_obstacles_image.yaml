@@ -10,4 +10,4 @@ mode: trinary
 name: "dd_obstacles"
 spawn: {x: 3.875, y: 12.0, theta: 1.5708}
 start_region: {x: [3.0, 4.75], y: [7.0, 17.0]}
-wall_names: ["arena", "outer_d", "inner_d", "obstacle_box_south", "obstacle_box_ne", "obstacle_pillar_north", "obstacle_box_west", "obstacle_box_inner", "obstacle_pillar_east"]
+wall_names: ["arena", "outer_d", "inner_d", "obstacle_box_south", "obstacle_box_ne", "obstacle_box_west", "obstacle_box_inner", "obstacle_pillar_north", "obstacle_pillar_east"]

@@ -323,3 +323,80 @@ def test_the_paper_layer_f_is_unchanged_below_the_beyond_layers():
     assert wf.step(0.1, {"left": INF, "right": INF}) == Command(P.fast_linear,
                                                                P.corner_angular)
     assert wf.state.behaviour == OutOfRange.name
+
+
+def test_wallsim_robot_runs_the_layers_in_every_fleet_member(monkeypatch):
+    """``wallsim robot --count 3 --params ...extended --follow left``: each member's pilot
+    runs the extended stack with the side asked for (robot/node.py -> robot/fleet.py)."""
+    import contextlib
+
+    import lab.cli as cli
+    import robot.fleet
+    import robot.node
+    from common.session import Stopped
+
+    fleets = []
+
+    def spawn_all(fleet, _stop):
+        fleets.append(fleet)
+        raise Stopped()
+
+    monkeypatch.setattr(robot.node, "open_session",
+                        lambda *a, **k: contextlib.nullcontext(object()))
+    monkeypatch.setattr(robot.fleet.Fleet, "spawn_all", spawn_all)
+    monkeypatch.setattr(robot.fleet.Fleet, "shutdown", lambda fleet: None)
+    assert cli.main(["robot", "--count", "3", "--id-prefix", "r", "--params",
+                     "robot/params/wall_follower_extended.yaml", "--follow", "left"]) == 0
+    (fleet,) = fleets
+    assert len(fleet.members) == 3
+    for member in fleet.members:
+        controller = member.pilot.controller
+        names = {layer.name for layer in controller.layers}
+        assert controller.params.follow == "left"
+        assert {"choose_side", "avoid", "failover", "give_way"} <= names
+        assert controller.trackable == ("left",)
+
+
+def _open_box():
+    import numpy as np
+    import shapely
+
+    from common.maps import WorldMap
+    from common.messages import Pose
+
+    segments = np.array([[-9.0, -9.0, 9.0, -9.0], [9.0, -9.0, 9.0, 9.0],
+                         [9.0, 9.0, -9.0, 9.0], [-9.0, 9.0, -9.0, -9.0]])
+    segments.setflags(write=False)
+    return WorldMap("box", (-10.0, -10.0, 10.0, 10.0), segments,
+                    shapely.multilinestrings(shapely.linestrings(segments.reshape(-1, 2, 2))),
+                    Pose(0.0, 0.0, 0.0), None, "<test>")
+
+
+@pytest.mark.parametrize("interact", [True, False])
+def test_give_way_stops_for_a_robot_the_engine_shows_on_the_right(interact):
+    """In the engine (robots seen by sonar rays, main's default), a robot crossing ahead on
+    the right makes the extended robot stop; ghost robots (--ghost-robots) do not."""
+    from common.messages import Pose
+    from robot.pilot import Pilot
+    from server.engine import World
+
+    description = load_description()
+    world = World(_open_box(), cmd_timeout=None, robots_interact=interact)
+    world.spawn("me", description, pose=Pose(0.0, 0.0, 0.0))
+    world.spawn("other", description, pose=Pose(0.7, -0.7, math.pi / 2))
+    world.command("other", 0.1, 0.0)  # it moves: give_way waits for it
+    pilot = Pilot(description, EXTENDED)
+    commands = []
+    while world.sim_time < 0.5:
+        readings = world.step_to_next_reading().readings
+        mine = readings.robot == world.row("me")
+        names = [world.sensor_name(s) for s in readings.sensor[mine].tolist()]
+        command = pilot.step(world.sim_time, zip(names, readings.stamp[mine].tolist(),
+                                                 readings.range[mine].tolist()))
+        world.command("me", command.linear, command.angular)
+        commands.append((pilot.state.behaviour, command.linear))
+    if interact:
+        assert commands[-1] == ("give_way", 0.0)
+    else:
+        assert all(behaviour != "give_way" for behaviour, _ in commands)
+        assert commands[-1][1] > 0  # searching: it drives on

@@ -28,6 +28,7 @@ BASE = {
     "eval": ["eval", "--map", str(MAPS / "d.yaml")],
     "map check": ["map", "check", str(MAPS / "d.yaml")],
     "map render": ["map", "render", str(MAPS / "d_small.yaml"), "out.yaml"],
+    "map obstacles": ["map", "obstacles", str(MAPS / "dd.yaml"), "out.yaml"],
     "router": ["router"],
     "bench engine": ["bench", "engine", "--quick"],
     "bench loop": ["bench", "loop", "--quick"],

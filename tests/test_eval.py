@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 import csv
 import json
 import math
@@ -181,9 +183,9 @@ def test_sensor_noise_is_parsed_and_applied():
     assert noise == {"noise_std": 0.02, "dropout_probability": 0.1}
     noisy = with_sensor_noise(load_description(), noise)
     assert all(s.noise_std == 0.02 and s.dropout_probability == 0.1 for s in noisy.sensors)
-    assert sensor_noise(None) == {}
+    assert sensor_noise("") == {}
     for bad in ("noise=0.1", "dropout_probability=2", "noise_std=-1", "noise_std=x"):
-        with pytest.raises(Exception, match="--sensor-noise"):
+        with pytest.raises(argparse.ArgumentTypeError, match="expected|unknown field"):
             sensor_noise(bad)
 
 

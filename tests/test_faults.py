@@ -40,7 +40,8 @@ def ranges(world: World, seconds: float) -> list[float | None]:
     out = []
     while world.sim_time < seconds - 1e-9:
         result = world.step_to_next_reading()
-        out.append(next((r.range for r in result.readings), None))
+        readings = result.readings  # arrays (server/engine.py Readings)
+        out.append(float(readings.range[0]) if len(readings) else None)
     return out
 
 
@@ -116,11 +117,40 @@ def test_corrupt_range_noise():
 
 # --------------------------------------------------------------------------- in the engine
 
-def test_a_world_without_faults_or_noise_skips_the_hook():
+def never(*_args):
+    raise AssertionError("the fault hook ran")
+
+
+def test_a_world_without_faults_or_noise_skips_the_hook(monkeypatch):
     world = world_with()
     assert not world.reading_faults.active
+    monkeypatch.setattr(world, "_corrupt", never)
     values = ranges(world, 2.0)
     assert len(set(values)) == 1 and values[0] == pytest.approx(1.8, abs=1e-3)
+    # a command-line silent fault is the kernel's: the hook still never runs
+    silent = world_with([parse_fault("*:front:silent@1")])
+    monkeypatch.setattr(silent, "_corrupt", never)
+    assert set(ranges(silent, 3.0)[10:]) == {None}
+    # noise_std alone is the engine's own noise: no hook either
+    noisy = world_with(noise_std=0.01)
+    monkeypatch.setattr(noisy, "_corrupt", never)
+    assert len(set(ranges(noisy, 2.0))) > 1
+
+
+def test_only_the_faulty_robots_readings_go_through_the_hook(monkeypatch):
+    world = world_with([parse_fault("r:front:noisy@0:0.05")])
+    world.spawn("other", robot(), pose=Pose(0.0, 2.0, 0.0))
+    seen = []
+    apply = world.reading_faults.apply
+    monkeypatch.setattr(world.reading_faults, "apply",
+                        lambda robot_id, *rest: seen.append(robot_id) or apply(robot_id, *rest))
+    while world.sim_time < 1.0:
+        world.step_to_next_reading()
+    assert seen and set(seen) == {"r"}
+    world.set_faults("other", [make_fault("other", "front", "stuck", 0.0)])
+    world.remove("other")  # run-time faults go with the body
+    world.spawn("other", robot(), pose=Pose(0.0, 2.0, 0.0))
+    assert world.reading_faults.of("other") == []
 
 
 def test_stuck_repeats_the_value_read_at_t_while_the_robot_moves():

@@ -7,7 +7,7 @@ import pytest
 from common import keys
 from common.messages import (FaultsRequest, Pose, Range, RobotDescription, RobotFaults,
                              SensorDescription, SensorFault, SpawnRequest, decode)
-from support import Inbox, query, running_server
+from support import Inbox, query, running_server, status
 
 pytestmark = pytest.mark.system
 
@@ -52,4 +52,13 @@ def test_faults_are_set_read_and_cleared_at_run_time(tmp_path):
             assert kind == "err" and reason in data.decode("utf-8", "replace")
         kind, data = faults_of(session, "nobody", FaultsRequest([]))
         assert kind == "err" and b"unknown robot" in data
+        before = dict(status(session).rejected)
+        kind, data = query(session, keys.any_robot(P, "faults"), FaultsRequest([]))
+        assert kind == "err" and b"exactly" in data  # a wildcard names no one robot
+        kind, data = faults_of(session, "r", FaultsRequest([SensorFault("front", "stuck")] * 65))
+        assert kind == "err"  # over the key's decoding limit: 64 faults a request
+        after = dict(status(session).rejected)
+        assert after.get("bad_query", 0) == before.get("bad_query", 0) + 1
+        assert after.get("too_long", 0) == before.get("too_long", 0) + 1
+        assert after.get("faults", 0) >= 4  # the refused requests above, each counted
         readings.close()

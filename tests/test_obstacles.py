@@ -108,5 +108,6 @@ def test_map_obstacles_command(tmp_path, capsys):
     assert main(["map", "obstacles", str(MAPS / "d.yaml"), str(out), "--count", "3",
                  "--seed", "9"]) == 0
     assert sum(is_obstacle(n) for n in load_map(out).wall_names) == 3
-    assert main(["map", "obstacles", str(MAPS / "d.yaml"), str(out), "--count", "0"]) == 2
-    assert "--count" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as refused:  # argparse: one line, exit 2
+        main(["map", "obstacles", str(MAPS / "d.yaml"), str(out), "--count", "0"])
+    assert refused.value.code == 2 and "--count" in capsys.readouterr().err
