@@ -273,8 +273,9 @@ def build(rng: random.Random) -> Plan:
         key = rng.choice([keys.status_key(P), keys.map_key(P), keys.description_key(P, VICTIM)])
         plan.ask(key, data, limit_reason(data, value, SMALL, SMALL_LEN))
     # wildcard queries: every world-changing queryable they reach refuses them
-    wild = {f"{P}/**": 7, f"{P}/robots/**": 6, f"{P}/robots/*/spawn": 1,
-            f"{P}/robots/*/delete": 1, f"{P}/server/*": 1, f"{P}/robots/*": 3}
+    wild = {f"{P}/**": 8, f"{P}/robots/**": 7, f"{P}/robots/*/spawn": 1,
+            f"{P}/robots/*/delete": 1, f"{P}/robots/*/faults": 1, f"{P}/server/*": 1,
+            f"{P}/robots/*": 3}
     for _ in range(100):
         key = rng.choice(sorted(wild))
         plan.ask(key, b"", "bad_query", refusals=wild[key])

@@ -300,7 +300,7 @@ BAD_FILES = {
     ),
     "unknown field": (
         _vector("- polyline:", "- points:"),
-        "walls[1].points: unknown field (known fields: polygon, polyline, arc)",
+        "walls[1].points: unknown field (known fields: polygon, polyline, arc, name)",
     ),
     "both kinds in one wall": (
         _vector(
