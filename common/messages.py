@@ -90,6 +90,10 @@ class SpawnRequest(Struct):
     # A body no client owns (the viewer's, or one a ROS node drives): it is kept without a
     # liveliness token and goes only when deleted. False: the spawner declares the token.
     static: bool = False
+    # The client's name for this one body (e.g. a random hex string, at most 64 characters):
+    # a spawn repeated with the same request_id while its body exists gets that body back
+    # instead of a second one (a retry after a reply that was lost or came late).
+    request_id: str | None = None
 
 
 class Spawned(Struct):

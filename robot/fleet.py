@@ -17,6 +17,7 @@ import logging
 import math
 import threading
 import time
+import uuid
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -80,6 +81,8 @@ class Member:
     def __init__(self, index: int, wanted_id: str | None, seed: int | None, pilot: Pilot):
         self.index, self.wanted_id, self.seed, self.pilot = index, wanted_id, seed, pilot
         self.robot_id: str | None = None
+        # one name for every spawn this member asks for: a retry gets the same body back
+        self.request_id = uuid.uuid4().hex
         self.latest: dict[str, Range] = {}
         self.entities: list = []            # keep every declared entity referenced
         self.cmd: zenoh.Publisher | None = None
@@ -126,7 +129,7 @@ class Fleet:
         """A spawn query that never blocks: its reply (or its absence) lands in the inbox."""
         robot_id = member.robot_id or member.wanted_id
         request = SpawnRequest(robot_id, self.description, self.options.region, None,
-                               member.seed)
+                               member.seed, request_id=member.request_id)
         answered = []
 
         def on_reply(reply: zenoh.Reply) -> None:

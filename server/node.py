@@ -62,6 +62,7 @@ from server.ros2_face import Ros2Face, decode_command, parse_spawn
 log = logging.getLogger("wallsim.server")
 
 MAX_CATCH_UP = 0.25  # s of simulated time: further behind than this, the clock re-anchors
+MAX_REQUEST_ID = 64  # characters in SpawnRequest.request_id
 LATE_COMMANDS = 2.0  # wall s after a delete during which its robot's commands are dropped quietly
 CHANGE_BUDGET = 0.004  # wall s of world changes per go (at least one change a go)
 CHANGE_STARVATION = 0.1  # wall s: a clock that is behind still makes one change this often
@@ -116,6 +117,9 @@ class ServerNode:
         self._deleted_at: dict[str, float] = {}  # wall time of each delete, oldest first
         self._untokened: dict[str, float] = {}   # bodies without a token yet, oldest first
         self.static: set[str] = set()  # bodies no client owns (the orphan rule skips them)
+        # SpawnRequest.request_id -> the body it made (and back), while the body lives
+        self._made_for: dict[str, str] = {}
+        self._request_of: dict[str, str] = {}
         self.ros2: Ros2Face | None = None
         if options.ros2_domain is not None:
             self.ros2 = Ros2Face(session, options.ros2_domain, self._on_ros_command)
@@ -478,6 +482,17 @@ class ServerNode:
         an orphan (bodies a server makes itself, e.g. for ROS-driven robots)."""
         static = static or request.static
         robot_id = key_id(request.id, key_robot)
+        request_id = request.request_id
+        if request_id is not None:
+            if not (isinstance(request_id, str) and 0 < len(request_id) <= MAX_REQUEST_ID
+                    and request_id.isprintable()):
+                raise ValueError(f"request_id {echo(request_id)}: 1 to {MAX_REQUEST_ID} "
+                                 "printable characters")
+            made = self._made_for.get(request_id)
+            if made is not None and made in self.world and robot_id in (None, made):
+                log.info("spawn of %s asked again (request_id %s): the same body", made,
+                         echo(request_id))
+                return made  # a retry: the body this request made already
         if robot_id is None:
             robot_id = self._new_robot_id()
         if not keys.valid_robot_id(robot_id):
@@ -509,6 +524,10 @@ class ServerNode:
             raise
         now = time.monotonic()
         self._spawned_at[robot_id] = now
+        if request_id is not None:
+            self._forget_request(self._made_for.get(request_id))  # its old body is gone
+            self._made_for[request_id] = robot_id
+            self._request_of[robot_id] = request_id
         if static:
             self.static.add(robot_id)
         elif robot_id not in self._tokens:
@@ -524,6 +543,11 @@ class ServerNode:
             self._next_robot_number += 1
             if robot_id not in self.world:
                 return robot_id
+
+    def _forget_request(self, robot_id: str | None) -> None:
+        request_id = self._request_of.pop(robot_id, None) if robot_id is not None else None
+        if request_id is not None and self._made_for.get(request_id) == robot_id:
+            del self._made_for[request_id]
 
     def remove_robot(self, robot_id: str, why: str) -> None:
         self.world.remove(robot_id)
@@ -541,6 +565,7 @@ class ServerNode:
         self._spawned_at.pop(robot_id, None)
         self._untokened.pop(robot_id, None)
         self.static.discard(robot_id)
+        self._forget_request(robot_id)
         self.outputs.remove_robot(robot_id)
         if self.ros2 is not None:
             self.ros2.remove_robot(robot_id)

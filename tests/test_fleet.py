@@ -6,6 +6,7 @@ import signal
 import time
 
 import pytest
+import zenoh
 from support import Inbox, running_server, run_wallsim, status, stop_process, wallsim
 
 from common import keys
@@ -61,6 +62,41 @@ def test_a_stopped_fleet_deletes_its_bodies(tmp_path):
             assert stop_process(fleet) == 0  # SIGTERM: zero commands, deletes, exit 0
         assert status(session).robots == []
         assert "deleted robot0 (deleted on request)" in (tmp_path / "server.log").read_text()
+
+
+def test_a_spawn_retried_after_a_lost_reply_names_the_same_request(monkeypatch):
+    """The first spawn's reply never comes (the server made the body, but the answer was
+    lost): the retry carries the same request_id, so the server gives that body back
+    instead of making an orphan (the compose demo saw one: robot1, deleted 5 s later)."""
+    import threading
+
+    import robot.fleet as fleet_module
+    from common.description import load_description
+    from common.messages import Pose, Spawned, SpawnRequest, decode, encode
+    from common.session import make_config
+
+    monkeypatch.setattr(fleet_module, "SPAWN_QUERY_TIMEOUT", 0.3)
+    monkeypatch.setattr(fleet_module, "SPAWN_RETRY_PAUSE", 0.0)
+    asked = []
+
+    def fake_server(query) -> None:  # answers from the second query on
+        request = decode(query.payload.to_bytes(), SpawnRequest)
+        asked.append(request.request_id)
+        if len(asked) > 1:
+            query.reply(str(query.key_expr), encode(Spawned("robot0", Pose(1.0, 2.0, 0.0))))
+
+    session = zenoh.open(make_config("peer"))
+    try:
+        queryable = session.declare_queryable(keys.spawn_key(P), fake_server)
+        fleet = fleet_module.Fleet(session, load_description(), None,
+                                   fleet_module.FleetOptions(spawn_timeout=10.0))
+        fleet.spawn_all(threading.Event())
+        assert fleet.robot_ids == ["robot0"]
+        assert len(asked) == 2 and asked[0] is not None and asked[0] == asked[1]
+        fleet.shutdown()
+        queryable.undeclare()
+    finally:
+        session.close()
 
 
 @pytest.mark.parametrize("argv, needle", [

@@ -109,6 +109,26 @@ def test_names_come_from_a_counter_that_is_never_reused(server):
     query(session, keys.delete_key(P), DeleteRequest(second.id))
 
 
+def test_a_spawn_asked_again_with_its_request_id_gets_the_same_body(server):
+    _, _, session = server
+    first = spawned(session, request_id="a1b2", static=True)
+    again = spawned(session, request_id="a1b2", static=True)  # a retry: its reply was lost
+    other = spawned(session, request_id="c3d4", static=True)
+    assert again.id == first.id and other.id != first.id
+    assert status(session).robots.count(first.id) == 1
+    named = spawned(session, id="named", request_id="e5f6", static=True)
+    assert spawned(session, id="named", request_id="e5f6", static=True).id == named.id
+    kind, data = spawn(session, id="renamed", request_id="a1b2", static=True)
+    assert kind == "ok" and decode(data, Spawned).id == "renamed"  # another id: a new body
+    kind, data = spawn(session, request_id="x" * 65)
+    assert kind == "err" and "request_id" in decode(data, Error).error
+    for robot_id in (first.id, other.id, "named", "renamed"):
+        assert query(session, keys.delete_key(P), DeleteRequest(robot_id))[0] == "ok"
+    after = spawned(session, request_id="c3d4", static=True)  # its body went: a new one
+    assert after.id not in (first.id, other.id)
+    query(session, keys.delete_key(P), DeleteRequest(after.id))
+
+
 @pytest.mark.parametrize("request_fields, reason", [
     ({"id": "bad/id"}, "invalid robot id"),
     ({"id": "spawn"}, "invalid robot id"),
