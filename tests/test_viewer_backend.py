@@ -38,6 +38,8 @@ from support import (
 
 from common import keys
 from common.messages import (
+    Clock,
+    Collision,
     DeleteRequest,
     Error,
     MapInfo,
@@ -558,6 +560,24 @@ def test_frames_carry_the_controllers_mode_and_nothing_guessed():
     assert robots["robot0"]["mode"] == "following"   # whatever the behaviour's name
     assert robots["robot1"]["mode"] == "searching"
     assert robots["robot2"]["mode"] is None           # not a mode: not shown as one
+
+
+def test_frames_say_what_each_robot_last_bumped_into_and_where():
+    scene = _scene_with(3)
+    _feed(scene, 3, 1.0)
+    scene.on_collision("robot0", encode(Collision(1.5, 2.0, 3.0, 1, "robot1")))
+    scene.on_collision("robot1", encode(Collision(1.5, 2.4, 3.0, 4, "wall")))
+    scene.on_collision("robot1", encode(Collision(1.6, math.nan, 3.0, 5, "wall")))  # no place
+    scene.on_collision("robot2", encode(Collision(1.7, 1.0, 1.0, 1)))  # an older server
+    robots = {r["id"]: r for r in _strict_json(scene.frame_json())["robots"]}
+    assert robots["robot0"]["bump"] == {"hit": "robot1", "x": 2.0, "y": 3.0, "stamp": 1.5}
+    assert robots["robot1"]["bump"] == {"hit": "wall", "x": 2.4, "y": 3.0, "stamp": 1.5}
+    assert robots["robot1"]["collisions"] == 5
+    assert robots["robot2"]["bump"]["hit"] is None
+    scene.on_clock(encode(Clock(2.0, 1.0)))
+    scene.on_clock(encode(Clock(0.5, 1.0)))  # time went back: a new world, no old bumps
+    robots = {r["id"]: r for r in _strict_json(scene.frame_json())["robots"]}
+    assert all(r["bump"] is None and r["collisions"] == 0 for r in robots.values())
 
 
 def test_the_snapshot_colours_bodies_by_mode_as_the_page_does(tmp_path):

@@ -244,9 +244,20 @@ def test_page_loads_without_console_errors(world, page):
     page.wait_for_function("document.getElementById('info').textContent.includes('r0')")
     info = page.text_content("#info")
     for word in ("position", "heading", "velocity", "sonar left", "sonar right", "behaviour",
-                 "tracked sonar", "zone", "collisions"):
+                 "tracked sonar", "zone", "collisions", "last collision"):
         assert word in info, info
     assert page.is_enabled("#delete")
+    # which collisions are drawn: the last 3 simulated s, a wall or a robot (linked if shown)
+    bumps = page.evaluate("""async () => {
+        const { recentBumps } = await import(new URL('render.js', location.href).href);
+        const robots = [
+            {id: 'a', x: 1, y: 1, bump: {hit: 'b', x: 1, y: 1, stamp: 9.0}},
+            {id: 'b', x: 1.4, y: 1, bump: {hit: 'wall', x: 1.4, y: 1, stamp: 7.5}},
+            {id: 'c', x: 5, y: 5, bump: {hit: 'wall', x: 5, y: 5, stamp: 6.0}},
+            {id: 'd', x: 6, y: 6, bump: null}];
+        return recentBumps(robots, 10.0).map(b => [b.robot.id, b.kind, b.other?.id ?? null]);
+    }""")
+    assert bumps == [["a", "robot", "b"], ["b", "wall", None]]
     frames = page.evaluate("window.wallsim.frames")
     page.wait_for_function("n => window.wallsim.frames > n", arg=frames + 5)
     assert page.console.problems() == []

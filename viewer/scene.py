@@ -44,7 +44,7 @@ class RobotView:
     """One robot, as the viewer knows it."""
 
     __slots__ = ("id", "x", "y", "theta", "linear", "angular", "stamp", "radius", "sonars",
-                 "readings", "behaviour", "mode", "tracked_sonar", "zone", "collisions", "listed",
+                 "readings", "behaviour", "mode", "tracked_sonar", "zone", "collisions", "bump", "listed",
                  "added_at", "description_tries", "described", "dirty", "fragment")
 
     def __init__(self, robot_id: str):
@@ -59,6 +59,7 @@ class RobotView:
         self.tracked_sonar: str | None = None
         self.zone: str | None = None
         self.collisions = 0
+        self.bump: str = "null"     # the latest collision as JSON: where, when, what it hit
         self.listed = False         # named by the latest status (or spawned by the viewer)
         self.added_at = 0.0         # monotonic time it was listed
         self.description_tries = 0
@@ -113,10 +114,10 @@ def _robot_json(r: RobotView) -> str:
     # ids are valid robot ids ([A-Za-z0-9_.-]): nothing to escape
     return ('{"id":"%s","x":%.4f,"y":%.4f,"theta":%.4f,"linear":%.4f,"angular":%.4f,'
             '"radius":%s,"stamp":%.4f,"behaviour":%s,"mode":%s,"tracked_sonar":%s,'
-            '"zone":%s,"collisions":%d,"sonars":[%s]}'
+            '"zone":%s,"collisions":%d,"bump":%s,"sonars":[%s]}'
             % (r.id, r.x, r.y, r.theta, r.linear, r.angular, _static(r.radius), r.stamp,
                _text(r.behaviour), _text(r.mode), _text(r.tracked_sonar), _text(r.zone),
-               r.collisions, ",".join(sonars)))
+               r.collisions, r.bump, ",".join(sonars)))
 
 
 class Scene:
@@ -234,7 +235,8 @@ class Scene:
         self.need_map = True
         self.restarts += 1
         for robot in self.robots.values():  # a new world: old counts mean nothing, and
-            robot.collisions, robot.dirty = 0, True   # a body of the same id may differ
+            robot.collisions, robot.bump = 0, "null"  # a body of the same id may differ
+            robot.dirty = True
             robot.described, robot.description_tries = False, 0
 
     # ------------------------------------------------------------------ queries (worker)
@@ -443,3 +445,9 @@ def _apply_state(robot: RobotView, state: RobotState) -> None:
 
 def _apply_collision(robot: RobotView, event: Collision) -> None:
     robot.collisions = max(robot.collisions, event.count)
+    if _finite(event.stamp) and _finite(event.x) and _finite(event.y):
+        # hit: "wall", another robot's id, or null (an older server); ids need no escaping,
+        # but a hostile "hit" might: json.dumps it
+        hit = event.hit if isinstance(event.hit, str) and len(event.hit) <= 64 else None
+        robot.bump = '{"hit":%s,"x":%.4f,"y":%.4f,"stamp":%.4f}' % (
+            _text(hit), event.x, event.y, event.stamp)

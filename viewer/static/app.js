@@ -295,6 +295,10 @@ function updateInfo() {
   row(table, 'tracked sonar', robot.tracked_sonar ?? '–');
   row(table, 'zone', robot.zone ?? '–');
   row(table, 'collisions', String(robot.collisions ?? 0));
+  const bump = robot.bump;
+  row(table, 'last collision', bump
+    ? `${bump.hit === 'wall' ? 'a wall' : (bump.hit ?? 'something')} at ${fmt(bump.stamp, 1, ' s')}`
+    : '–');
   row(table, 'odom stamp', fmt(robot.stamp, 2, ' s'));
   ui.robot.replaceChildren(title, table);
 }

@@ -24,6 +24,11 @@ const COLOUR = {
   label: '#1b2330',
   labelHalo: 'rgba(247, 248, 250, 0.9)',
 };
+// Collisions: a ring where the body stopped, for BUMP_SHOWN simulated seconds, fading;
+// red for a wall, magenta for another robot (the engine's Collision.hit).
+const BUMP_SHOWN = 3.0;
+const BUMP_WALL_RGB = '229, 72, 77';
+const BUMP_ROBOT_RGB = '200, 60, 200';
 const CLASSES = ['searching', 'following', 'unknown'];
 
 // Sonar cones: fill colour (r, g, b) of untracked and tracked sonars, and how dark a
@@ -167,6 +172,7 @@ export function render(ctx, view, dpr, state) {
   }
   drawCones(ctx, px, visible, visible.length <= FAINT_CONES_MAX_ROBOTS);
   drawBodies(ctx, px, visible, selected);
+  drawBumps(ctx, px, visible, scene.sim_time);
 
   // Labels in screen space.
   const showLabels = robots.length <= LABEL_MAX_ROBOTS || 0.2 * s >= 8;
@@ -325,6 +331,38 @@ function drawCones(ctx, px, robots, faint = true) {
     ctx.lineWidth = 1.25 * px;
     ctx.strokeStyle = `rgba(${TRACKED_RGB}, 0.95)`;
     ctx.stroke(trackedOutline);
+  }
+}
+
+// The recent collisions of the robots on screen, each as a ring at the stopped pose (a
+// robot-robot contact also links the two bodies, when the other is on screen too).
+export function recentBumps(robots, now) {
+  const byId = new Map(robots.map((r) => [r.id, r]));
+  const bumps = [];
+  for (const r of robots) {
+    const b = r.bump;
+    if (!b || typeof now !== 'number' || !(now - b.stamp >= 0 && now - b.stamp < BUMP_SHOWN)) continue;
+    const other = b.hit && b.hit !== 'wall' ? byId.get(b.hit) : undefined;
+    bumps.push({ robot: r, x: b.x, y: b.y, age: now - b.stamp,
+                 kind: b.hit === 'wall' ? 'wall' : (b.hit ? 'robot' : 'unknown'), other });
+  }
+  return bumps;
+}
+
+function drawBumps(ctx, px, robots, now) {
+  for (const bump of recentBumps(robots, now)) {
+    const alpha = 0.9 * (1 - bump.age / BUMP_SHOWN);
+    const rgb = bump.kind === 'robot' ? BUMP_ROBOT_RGB : BUMP_WALL_RGB;
+    const ring = (bump.robot.radius || 0.2) + 8 * px;
+    ctx.lineWidth = 3 * px;
+    ctx.strokeStyle = `rgba(${rgb}, ${alpha})`;
+    ctx.beginPath();
+    ctx.arc(bump.x, bump.y, ring, 0, Math.PI * 2);
+    if (bump.other) {
+      ctx.moveTo(bump.x, bump.y);
+      ctx.lineTo(bump.other.x, bump.other.y);
+    }
+    ctx.stroke();
   }
 }
 
