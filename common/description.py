@@ -11,7 +11,7 @@ import math
 from pathlib import Path
 
 from common.errors import WallsimError
-from common.messages import RobotDescription
+from common.messages import MAX_LASER_RAYS, RobotDescription
 from common.wire import echo
 from common.yamlfile import load_yaml_file
 
@@ -24,6 +24,8 @@ MAX_LINEAR = 100.0         # m/s
 MAX_ANGULAR = 100.0        # rad/s
 MAX_VELOCITY_NOISE = 1.0   # std, as a fraction of the command
 MAX_SENSORS = 64
+MAX_LASERS = 8
+MAX_SECTORS = 16           # a laser's sectors read as virtual sonars
 MAX_MOUNT = 10.0           # m, |x| and |y| of a sensor's mounting pose on the body
 MAX_RANGE = 1000.0         # m, a sensor's max_range (and its noise_std)
 MIN_RATE = 0.1             # Hz
@@ -99,7 +101,68 @@ def validate_description(description: RobotDescription, source: str,
                                   else ""))
         need(_in(s.noise_std, 0, MAX_RANGE), f"{where}.noise_std", s.noise_std,
              _span(0, MAX_RANGE), " m")
+    _validate_lasers(d, source, max_rate, need, seen)
     return description
+
+
+def _valid_name(name) -> bool:
+    return (bool(name) and len(name) <= MAX_NAME and name.isprintable()
+            and _NOT_IN_A_NAME.isdisjoint(name))
+
+
+def _validate_lasers(d: RobotDescription, source: str, max_rate: float, need,
+                     seen: set[str]) -> None:
+    """The lasers' fields, with the sonars' bounds where they share one; names are unique
+    among every sensor of the robot (sonars, lasers and sectors: they make frame ids)."""
+    if len(d.lasers) > MAX_LASERS:
+        raise WallsimError(source, f"lasers: at most {MAX_LASERS}, got {len(d.lasers)}")
+    rate_span = _span(MIN_RATE, max_rate)
+    for i, laser in enumerate(d.lasers):
+        where = f"lasers[{i}]"
+        names = [(f"{where}.name", laser.name)]
+        names += [(f"{where}.sectors[{k}].name", sector.name)
+                  for k, sector in enumerate(laser.sectors)]
+        for field, name in names:
+            if not _valid_name(name):
+                raise WallsimError(source, f"{field}: {echo(name)} is not a valid key chunk "
+                                   f"(1 to {MAX_NAME} printable characters, none of "
+                                   "/ * $ ? #)")
+            if name in seen:
+                raise WallsimError(source, f"{field}: duplicate sensor name {echo(name)}")
+            seen.add(name)
+        for axis in ("x", "y"):
+            value = getattr(laser.pose, axis)
+            need(_in(value, -MAX_MOUNT, MAX_MOUNT), f"{where}.pose.{axis}", value,
+                 _span(-MAX_MOUNT, MAX_MOUNT), " m")
+        need(_in(laser.pose.theta, -TWO_PI, TWO_PI), f"{where}.pose.theta", laser.pose.theta,
+             "[-2 pi, 2 pi]", " rad")
+        need(_in(laser.min_angle, -math.pi, math.pi), f"{where}.min_angle", laser.min_angle,
+             "[-pi, pi]", " rad")
+        need(_in(laser.max_angle, -math.pi, math.pi), f"{where}.max_angle", laser.max_angle,
+             "[-pi, pi]", " rad")
+        if laser.min_angle >= laser.max_angle:
+            raise WallsimError(source, f"{where}: min_angle must be below max_angle")
+        need(_in(laser.max_range, 0, MAX_RANGE, lo_open=True), f"{where}.max_range",
+             laser.max_range, _span(0, MAX_RANGE, True), " m")
+        need(_in(laser.min_range, 0, MAX_RANGE), f"{where}.min_range", laser.min_range,
+             _span(0, MAX_RANGE), " m")
+        if laser.min_range >= laser.max_range:
+            raise WallsimError(source, f"{where}: min_range must be below max_range")
+        if not (isinstance(laser.rays, int) and 2 <= laser.rays <= MAX_LASER_RAYS):
+            raise WallsimError(source, f"{where}.rays: expected an integer in "
+                               f"[2, {MAX_LASER_RAYS}], got {echo(laser.rays)}")
+        need(_in(laser.rate, MIN_RATE, max_rate), f"{where}.rate", laser.rate,
+             rate_span + " Hz" + (" (at most the physics rate)" if max_rate != MAX_RATE
+                                  else ""))
+        if len(laser.sectors) > MAX_SECTORS:
+            raise WallsimError(source, f"{where}.sectors: at most {MAX_SECTORS}, got "
+                               f"{len(laser.sectors)}")
+        for k, sector in enumerate(laser.sectors):
+            at = f"{where}.sectors[{k}]"
+            need(_in(sector.angle, laser.min_angle, laser.max_angle), f"{at}.angle",
+                 sector.angle, _span(laser.min_angle, laser.max_angle), " rad (the laser's)")
+            need(_in(sector.field_of_view, 0, TWO_PI, lo_open=True), f"{at}.field_of_view",
+                 sector.field_of_view, "(0, 2 pi]", " rad")
 
 
 def load_description(path: str | Path | None = None,

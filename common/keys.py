@@ -109,6 +109,11 @@ def sonars_key(prefix: str, robot_id: str) -> str:
     return f"{robot_key(prefix, robot_id)}/sonars"
 
 
+def scan_key(prefix: str, robot_id: str, laser: str) -> str:
+    """One laser's scans (``LaserScan``)."""
+    return f"{robot_key(prefix, robot_id)}/scan/{laser}"
+
+
 def alive_key(prefix: str, robot_id: str) -> str:
     return f"{prefix}/alive/robots/{robot_id}"
 

@@ -54,6 +54,35 @@ class SensorDescription(Struct, forbid_unknown_fields=True):
     type: Literal["sonar"] = "sonar"
 
 
+MAX_LASER_RAYS = 2048  # rays in one laser scan (the bound checked in common/description.py)
+
+
+class LaserSector(Struct, forbid_unknown_fields=True):
+    """A sector of a laser's rays read as one virtual sonar by the robot's controller (opt-in):
+    the nearest return among the rays whose angles lie within ``field_of_view`` of
+    ``angle`` (rad, in the laser's frame, as its rays' angles)."""
+
+    name: str
+    angle: float
+    field_of_view: PositiveFloat = 0.5236
+
+
+class LaserDescription(Struct, forbid_unknown_fields=True):
+    """A laser scanner (STDR's laser: minAngle, maxAngle, minRange, maxRange, numRays,
+    frequency): ``rays`` rays evenly from ``min_angle`` to ``max_angle`` (both included, rad
+    in the laser's frame: 0 along its mount's theta, counter-clockwise positive)."""
+
+    name: str
+    pose: Pose
+    min_angle: float = -1.5708
+    max_angle: float = 1.5708
+    min_range: NonNegativeFloat = 0.15
+    max_range: PositiveFloat = 4.0
+    rays: Annotated[int, Meta(ge=2, le=MAX_LASER_RAYS)] = 181
+    rate: PositiveFloat = 10.0
+    sectors: list[LaserSector] = msgspec.field(default_factory=list)
+
+
 class KinematicNoise(Struct, forbid_unknown_fields=True):
     """Gaussian noise on the applied velocities, as a fraction of the commanded value."""
 
@@ -76,6 +105,7 @@ class RobotDescription(Struct, forbid_unknown_fields=True):
     limits: VelocityLimits = msgspec.field(default_factory=VelocityLimits)
     noise: KinematicNoise = msgspec.field(default_factory=KinematicNoise)
     sensors: list[SensorDescription] = msgspec.field(default_factory=list)
+    lasers: list[LaserDescription] = msgspec.field(default_factory=list)
 
 
 # --- queries ---------------------------------------------------------------------------
@@ -193,6 +223,24 @@ class SonarScan(Struct):
     seq: int
     names: list[str]
     ranges: list[float]  # REP-117, as in Range: +inf no return, -inf closer than min_range
+
+
+class LaserScan(Struct):
+    """sensor_msgs/LaserScan, field for field (no intensities): ``ranges[i]`` is along
+    ``angle_min + i * angle_increment`` in the frame ``frame_id``; REP-117 values: +inf no
+    return within range_max, -inf closer than range_min. Sent on ``P/robots/<id>/scan/<name>``."""
+
+    stamp: float           # simulated s at which the whole scan was taken
+    seq: int
+    frame_id: str          # "<robot id>/<laser name>"
+    angle_min: float       # rad
+    angle_max: float       # rad
+    angle_increment: float  # rad between rays
+    time_increment: float  # s between rays: 0, every ray is cast at the same instant
+    scan_time: float       # s between scans: 1 / rate
+    range_min: float       # m
+    range_max: float       # m
+    ranges: list[float]    # m
 
 
 class Odometry(Struct):

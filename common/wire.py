@@ -59,6 +59,7 @@ SERVER_LIMITS: dict[str, Limits] = {
 CLIENT_LIMITS: dict[type, Limits] = {
     messages.Range: Limits(4 * KIB),
     messages.SonarScan: Limits(16 * KIB, max_length=64),  # at most 64 sensors a robot
+    messages.LaserScan: Limits(32 * KIB, max_length=messages.MAX_LASER_RAYS),  # 9 B a ray
     messages.Odometry: Limits(4 * KIB),
     messages.Collision: Limits(4 * KIB),
     messages.Clock: Limits(4 * KIB),

@@ -39,6 +39,7 @@ from common.messages import Pose, Region, RobotDescription, SensorDescription
 from server import kernels
 from server.faults import Fault
 from server.geometry import SegmentGrid
+from server.lasers import LaserTable, Scans, check_lasers
 
 if TYPE_CHECKING:
     from common.maps import WorldMap
@@ -127,6 +128,7 @@ class StepResult:
     sim_time: float
     readings: Readings = field(default_factory=Readings.empty)
     collisions: list[CollisionEvent] = field(default_factory=list)
+    scans: Scans = field(default_factory=Scans.empty)  # the lasers' (server/lasers.py)
 
 
 @dataclass(frozen=True)
@@ -420,6 +422,7 @@ class World:
         self._next_due = None      # when the next sensor falls due (None: to be found)
         self._r_max = 0.0
         self._cones = _Cones()
+        self._lasers = LaserTable()
         capacity = 16
         for name, (shape, dtype) in _ROBOT_TABLES.items():
             setattr(self, name, np.zeros((capacity,) + shape, dtype))
@@ -464,6 +467,15 @@ class World:
 
     def sensor_name(self, i: int) -> str:
         return self._s_desc[i].name
+
+    def laser(self, i: int):
+        """The LaserDescription of laser row ``i`` (as in ``Scans.laser``)."""
+        return self._lasers.descriptions[i]
+
+    def scan_all(self) -> Scans:
+        """Every laser's scan now, for tools and tests; schedules and sequence numbers are
+        untouched."""
+        return self._lasers.scan(self, self.sim_time, np.arange(self._lasers.n))
 
     def sensor_slot(self, i: int) -> int:
         """Sensor row ``i``'s place in its robot's description (``sensors[k]``)."""
@@ -514,6 +526,7 @@ class World:
         if robot_id in self._index:
             raise PlacementError(f"duplicate robot id {robot_id!r}")
         body = check_body(description)
+        check_lasers(description)
         state = self._rng.bit_generator.state
         try:
             seed = int(self._rng.integers(2**63)) if seed is None else seed
@@ -522,6 +535,8 @@ class World:
         except BaseException:
             self._rng.bit_generator.state = state
             raise
+        if description.lasers:  # a new laser scans on the next tick, as a new sonar reads
+            self._lasers.add(self._n - 1, description, self.sim_time + self.tick_dt)
         return placement
 
     def _placement(self, radius: float, pose: Pose | None, region: Region | None,
@@ -710,6 +725,8 @@ class World:
         for s in sorted(self._r_sensors[row], reverse=True):
             self._remove_sensor(s)
         last = self._n - 1
+        if self._lasers.n:
+            self._lasers.remove_robot(row, last)
         if self.robots_interact:
             kernels.unlink(row, self._rhead, self._rnext, self._rprev, self._rcell)
         radius = self._radius[row]
@@ -852,6 +869,8 @@ class World:
     def _ticks_to_next_event(self) -> int:
         """Ticks until (and including) the next one at which a sensor falls due."""
         due = self._due_time()
+        if self._lasers.n:
+            due = min(due, self._lasers.next_due())
         if due == math.inf:
             return MAX_BATCH
         due_tick = math.ceil(due / self.tick_dt - 1e-6)
@@ -871,6 +890,8 @@ class World:
         if self._ns and self._due_time() <= self.sim_time + _EPS:
             due = np.flatnonzero(self._s_next[:self._ns] <= self.sim_time + _EPS)
             parts.append(self._sense(due, advance=True))
+        if self._lasers.n and self._lasers.next_due() <= self.sim_time + _EPS:
+            result.scans = result.scans.then(self._lasers.scan(self, self.sim_time))
         return batch
 
     def _apply_cmd_timeout(self, batch: int) -> int:

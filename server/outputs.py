@@ -1,5 +1,6 @@
 """Every stream the server publishes: each robot's sonars (one ``Range`` per sonar, and one
-``SonarScan`` with all of a tick's readings), odometry and collisions, and the clock.
+``SonarScan`` with all of a tick's readings), each laser's ``LaserScan``, odometry and
+collisions, and the clock.
 
 Publishers are declared when a body is made and undeclared when it goes, so that a
 subscriber's matching status follows the world. Free-running, a stream is encoded and sent
@@ -11,7 +12,7 @@ Collisions are rare: they go out with ``session.put``, no publisher declared.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import zenoh
 
@@ -20,6 +21,7 @@ from common.messages import (
     ULTRASOUND,
     Clock,
     Collision,
+    LaserScan,
     Odometry,
     Range,
     RobotDescription,
@@ -27,6 +29,7 @@ from common.messages import (
     encode,
 )
 from server.engine import StepResult, World
+from server.lasers import increment
 
 log = logging.getLogger("wallsim.server")
 
@@ -63,9 +66,10 @@ class RobotLink:
     odom: Heard
     frame: dict[str, str]  # sensor name -> its Range frame_id, made once
     odom_seq: int = 0
+    lasers: dict[str, Heard] = field(default_factory=dict)  # laser name -> its scan stream
 
     def heards(self) -> list[Heard]:
-        return [*self.sonars.values(), self.scan, self.odom]
+        return [*self.sonars.values(), self.scan, self.odom, *self.lasers.values()]
 
 
 class Outputs:
@@ -99,7 +103,10 @@ class Outputs:
                         for s in description.sensors},
                 scan=publisher(keys.sonars_key(p, robot_id)),
                 odom=publisher(keys.odom_key(p, robot_id)),
-                frame={s.name: f"{robot_id}/{s.name}" for s in description.sensors})
+                frame={s.name: f"{robot_id}/{s.name}"
+                       for s in (*description.sensors, *description.lasers)},
+                lasers={laser.name: publisher(keys.scan_key(p, robot_id, laser.name))
+                        for laser in description.lasers})
         except BaseException:
             for entity in declared:
                 entity.undeclare()
@@ -141,6 +148,8 @@ class Outputs:
         for link, stamp, seq, names, ranges in scans.values():
             if always or link.scan.matched:
                 link.scan.publisher.put(encode(SonarScan(stamp, seq[0], names, ranges)))
+        if len(result.scans):
+            self.publish_scans(result, world)
         for event in result.collisions:
             log.info("collision: %s at (%.3f, %.3f) with %s, %d so far", event.robot_id,
                      event.x, event.y, event.hit, event.count)
@@ -149,6 +158,19 @@ class Outputs:
                                  encode(Collision(event.stamp, event.x, event.y, event.count,
                                                   event.hit)),
                                  congestion_control=self.congestion)
+
+    def publish_scans(self, result: StepResult, world: World) -> None:
+        """Each scan of the step as a LaserScan on its laser's key, while listened to."""
+        scans, always = result.scans, self.always
+        for k, (row, laser_row, seq, stamp) in enumerate(zip(
+                scans.robot.tolist(), scans.laser.tolist(), scans.seq.tolist(),
+                scans.stamp.tolist())):
+            link = self.links.get(world.robot_id(row))
+            laser = world.laser(laser_row)
+            heard = link.lasers.get(laser.name) if link is not None else None
+            if heard is not None and (always or heard.matched):
+                heard.publisher.put(encode(laser_scan(laser, link.frame[laser.name], seq,
+                                                      stamp, scans.ranges_of(k).tolist())))
 
     def publish_odometry(self, world: World) -> None:
         now, always = world.sim_time, self.always
@@ -167,3 +189,10 @@ class Outputs:
 
     def publish_clock(self, sim_time: float, realtime_factor: float) -> None:
         self._clock.put(encode(Clock(sim_time, realtime_factor)))
+
+
+def laser_scan(laser, frame_id: str, seq: int, stamp: float, ranges: list[float]) -> LaserScan:
+    """The LaserScan of one scan of ``laser`` (a LaserDescription)."""
+    return LaserScan(stamp, seq, frame_id, laser.min_angle, laser.max_angle,
+                     increment(laser), 0.0,
+                     1.0 / laser.rate, laser.min_range, laser.max_range, ranges)

@@ -14,9 +14,9 @@ import msgspec
 import zenoh
 
 from common import keys, wire
-from common.messages import (Clock, Collision, DeleteRequest, Error, MapInfo, Odometry, Pose,
-                             Range, RobotDescription, RobotState, ServerStatus, Spawned,
-                             SpawnRequest, encode)
+from common.messages import (Clock, Collision, DeleteRequest, Error, LaserScan, MapInfo,
+                             Odometry, Pose, Range, RobotDescription, RobotState, ServerStatus,
+                             Spawned, SpawnRequest, encode)
 from common.session import Stopped, open_session
 from viewer.scene import Scene
 
@@ -148,9 +148,13 @@ class ZenohLink:
         def sonar(key, data):
             scene.on_sonar(keys.robot_id_of(key, p), key.rsplit("/", 1)[-1], data)
 
+        def scan(key, data):
+            scene.on_scan(keys.robot_id_of(key, p), key.rsplit("/", 1)[-1], data)
+
         streams = [
             (keys.any_robot(p, "odom"), Odometry, robot(scene.on_odom)),
             (keys.any_robot(p, "sonar/*"), Range, sonar),
+            (keys.any_robot(p, "scan/*"), LaserScan, scan),
             (keys.any_robot(p, "state"), RobotState, robot(scene.on_state)),
             (keys.any_robot(p, "collision"), Collision, robot(scene.on_collision)),
             (keys.clock_key(p), Clock, lambda key, data: scene.on_clock(data)),

@@ -23,6 +23,7 @@ from common import keys
 from common.messages import (
     Clock,
     Collision,
+    LaserScan,
     MODES,
     MapInfo,
     Odometry,
@@ -45,7 +46,8 @@ class RobotView:
 
     __slots__ = ("id", "x", "y", "theta", "linear", "angular", "stamp", "radius", "sonars",
                  "readings", "behaviour", "mode", "tracked_sonar", "zone", "collisions", "listed",
-                 "added_at", "description_tries", "described", "dirty", "fragment")
+                 "added_at", "description_tries", "described", "dirty", "fragment",
+                 "lasers", "scans")
 
     def __init__(self, robot_id: str):
         self.id = robot_id
@@ -65,6 +67,8 @@ class RobotView:
         self.described = False
         self.dirty = True           # changed since its JSON fragment was made
         self.fragment: str | None = None
+        self.lasers: list[tuple[str, str]] = []  # (name, the static JSON head of its entry)
+        self.scans: dict[str, str] = {}  # laser name -> its latest scan's JSON tail
 
 
 def map_dict(info: MapInfo) -> dict:
@@ -94,6 +98,21 @@ def _sonar_head(s) -> str:
                _static(s.max_range)))
 
 
+def _laser_head(laser) -> str:
+    """The part of a laser's FRAME entry that its description fixes, as open JSON."""
+    return ('{"name":%s,"mount":[%s,%s,%s],"range_min":%s,"range_max":%s,'
+            % (json.dumps(laser.name), _static(laser.pose.x), _static(laser.pose.y),
+               _static(laser.pose.theta), _static(laser.min_range), _static(laser.max_range)))
+
+
+def _scan_tail(scan: LaserScan) -> str:
+    """A scan's own part of its FRAME entry: its angles and ranges (to the mm; null for
+    no return or too close, as the sonars' ``range``)."""
+    ranges = ",".join(["%.3f" % v if _finite(v) else "null" for v in scan.ranges])
+    return ('"stamp":%.4f,"angle_min":%.6f,"angle_increment":%.6f,"ranges":[%s]}'
+            % (scan.stamp, scan.angle_min, scan.angle_increment, ranges))
+
+
 _NO_READING = '"range":null,"hit":false,"too_close":false}'
 _NO_RETURN = _NO_READING                         # +inf: nothing within max_range
 _TOO_CLOSE = '"range":null,"hit":false,"too_close":true}'   # -inf: closer than min_range
@@ -110,13 +129,17 @@ def _robot_json(r: RobotView) -> str:
             sonars.append('%s"range":%.4f,"hit":true,"too_close":false}' % (head, value))
         else:
             sonars.append(head + (_TOO_CLOSE if value < 0 else _NO_RETURN))
+    lasers = ""  # only robots with lasers carry the key: the others' frames are as before
+    if r.lasers:
+        lasers = ',"lasers":[%s]' % ",".join(head + r.scans[name] for name, head in r.lasers
+                                             if name in r.scans)
     # ids are valid robot ids ([A-Za-z0-9_.-]): nothing to escape
     return ('{"id":"%s","x":%.4f,"y":%.4f,"theta":%.4f,"linear":%.4f,"angular":%.4f,'
             '"radius":%s,"stamp":%.4f,"behaviour":%s,"mode":%s,"tracked_sonar":%s,'
-            '"zone":%s,"collisions":%d,"sonars":[%s]}'
+            '"zone":%s,"collisions":%d,"sonars":[%s]%s}'
             % (r.id, r.x, r.y, r.theta, r.linear, r.angular, _static(r.radius), r.stamp,
                _text(r.behaviour), _text(r.mode), _text(r.tracked_sonar), _text(r.zone),
-               r.collisions, ",".join(sonars)))
+               r.collisions, ",".join(sonars), lasers))
 
 
 class Scene:
@@ -199,6 +222,18 @@ class Scene:
             return
         self._update(robot_id, reading,
                      lambda robot, r: robot.readings.__setitem__(sensor, r.range))
+
+    def on_scan(self, robot_id: str | None, laser: str, data: bytes) -> None:
+        """A LaserScan: kept (as its FRAME JSON) for a laser the robot's description has."""
+        scan = self._decode(data, LaserScan)
+        if scan is None:
+            return
+        if not all(_finite(v) for v in (scan.stamp, scan.angle_min, scan.angle_increment)) \
+                or any(math.isnan(v) for v in scan.ranges):
+            self._bad()
+            return
+        tail = _scan_tail(scan)
+        self._update(robot_id, scan, lambda robot, _: robot.scans.__setitem__(laser, tail))
 
     def on_state(self, robot_id: str | None, data: bytes) -> None:
         state = self._decode(data, RobotState)
@@ -350,15 +385,20 @@ class Scene:
         for s in description.sensors:
             values += [s.pose.x, s.pose.y, s.pose.theta, s.field_of_view, s.min_range,
                        s.max_range]
+        for laser in description.lasers:
+            values += [laser.pose.x, laser.pose.y, laser.pose.theta, laser.min_range,
+                       laser.max_range]
         if not all(_finite(v) for v in values):
             self._bad()
             return
         sonars = [(s.name, _sonar_head(s)) for s in description.sensors]
+        lasers = [(laser.name, _laser_head(laser)) for laser in description.lasers]
         with self.lock:
             robot = self.robots.get(robot_id)
             if robot is None:
                 return
             robot.radius, robot.sonars, robot.described = description.radius, sonars, True
+            robot.lasers = lasers
             robot.dirty = True
         self._mark()
 
