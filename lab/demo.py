@@ -214,6 +214,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--json", type=flags.output_file, default=None, metavar="OUT",
                         help="write the summary as JSON")
     parser.add_argument("--headless", action="store_true", help="no viewer")
+    parser.add_argument("--description", type=flags.input_file, default=None, metavar="FILE",
+                        help="the robots' description YAML (e.g. "
+                        "common/descriptions/laser.yaml: a laser the viewer draws)")
     parser.add_argument("--http", default="127.0.0.1:8000", metavar="HOST:PORT",
                         help="where the viewer serves its page (default %(default)s)")
     parser.add_argument("--prefix", type=flags.prefix, default=keys.DEFAULT_PREFIX)
@@ -248,7 +251,7 @@ def _validate(args) -> tuple[Path, WorldMap]:
 
 def run(args) -> int:
     map_path, world_map = _validate(args)
-    description, params = load_description(), load_params()
+    description, params = load_description(args.description), load_params()
     limits = Limits.for_params(params, min(s.max_range for s in description.sensors))
     listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
     endpoint = listen[0].replace("/0.0.0.0:", "/127.0.0.1:").replace("/[::]:", "/[::1]:")
@@ -268,7 +271,9 @@ def run(args) -> int:
         for i, robot_id in enumerate(robot_ids):
             children.start(robot_id, ["robot", "--id", robot_id, "-e", endpoint,
                                       "--seed", str(args.seed * 1000 + i),
-                                      "--prefix", args.prefix])
+                                      "--prefix", args.prefix,
+                                      *(["--description", str(args.description)]
+                                        if args.description else [])])
         if not args.headless:
             children.start("viewer", ["view", "-e", endpoint, "--http", args.http,
                                       "--prefix", args.prefix])

@@ -33,6 +33,7 @@ from common.messages import (
 from common.messages import FOLLOWING, SEARCHING
 from common.processes import start_wallsim, stop
 from common.session import make_config, open_session, wait_for_status
+from robot.laser_sectors import sector_readings
 from robot.pilot import Pilot
 from server.engine import World
 
@@ -83,16 +84,26 @@ def run_inproc(spec: EpisodeSpec, world_map, description: RobotDescription, para
         record.t.append(result.sim_time)
         record.xy.append((float(x), float(y)))
         readings = result.readings  # all this one robot's
-        if not len(readings):
+        sectors = _sector_readings(world, result.scans)  # its lasers' sectors (opt-in)
+        if not len(readings) and not sectors:
             continue  # every sonar silent: the robot client has nothing to answer
         names = map(world.sensor_name, readings.sensor.tolist())
-        command = pilot.step(result.sim_time, zip(names, readings.stamp.tolist(),
-                                                  readings.range.tolist()))
+        command = pilot.step(result.sim_time, [*zip(names, readings.stamp.tolist(),
+                                                    readings.range.tolist()), *sectors])
         world.command(EPISODE_ROBOT, command.linear, command.angular)
     record.found_wall_at = pilot.state.wall_found_at
     record.tracking_losses = pilot.state.tracking_losses
     record.tracked = _tracked_at(record)
     return record
+
+
+def _sector_readings(world: World, scans) -> list:
+    """The step's scans reduced to their lasers' sectors (robot/laser_sectors.py)."""
+    out = []
+    for k, laser_row in enumerate(scans.laser.tolist()):
+        out += sector_readings(world.laser(laser_row), float(scans.stamp[k]),
+                               scans.ranges_of(k))
+    return out
 
 
 # ---------------------------------------------------------------------- over Zenoh

@@ -13,6 +13,7 @@ from collections.abc import Iterable
 
 from common.messages import RobotDescription
 from robot.controller import Command, ControllerParams, ControllerState, WallFollower, sonars_of
+from robot.laser_sectors import sector_periods, sector_sonars
 
 STALE_PERIODS = 3.0  # a reading older than this many sensor periods counts as missing
 
@@ -22,6 +23,7 @@ class ReadingBuffer:
 
     def __init__(self, description: RobotDescription):
         self.periods = {s.name: 1.0 / s.rate for s in description.sensors}
+        self.periods.update(sector_periods(description))  # lasers' sectors (opt-in)
         self._latest: dict[str, tuple[float, float]] = {}
 
     def put(self, name: str, stamp: float, value: float) -> None:
@@ -50,7 +52,8 @@ class Pilot:
 
     def __init__(self, description: RobotDescription, params: ControllerParams | None = None):
         self.readings = ReadingBuffer(description)
-        self.controller = WallFollower(sonars_of(description), params)
+        self.controller = WallFollower(sonars_of(description) + sector_sonars(description),
+                                       params)
 
     @property
     def state(self) -> ControllerState:

@@ -8,6 +8,8 @@ export const TRAIL_MAX_ROBOTS = 300; // above this, trails are neither kept nor 
 const LABEL_MAX_ROBOTS = 200;        // above this, ids are drawn only when zoomed in
 const FAINT_CONES_MAX_ROBOTS = 300;  // above this (on screen), cones with no return are not
                                      // filled: faint, they cost the most overdraw
+const LASER_MAX_ROBOTS = 20;         // lasers' hit points are drawn for at most this many
+                                     // robots on screen (the selected one first); its rays too
 
 const COLOUR = {
   background: '#1e2530',
@@ -31,6 +33,7 @@ const CLASSES = ['searching', 'following', 'unknown'];
 const CONE_RGB = '88, 104, 128';
 const TRACKED_RGB = '242, 140, 40';
 const TOO_CLOSE_RGB = '229, 72, 77';
+const LASER_RGB = '214, 40, 120';
 const CONE_LEVELS = 6;
 const NO_RETURN_ALPHA = 0.07;
 const coneAlpha = (level) => 0.16 + 0.42 * (level / (CONE_LEVELS - 1));
@@ -158,6 +161,7 @@ export function render(ctx, view, dpr, state) {
     if (typeof r.x !== 'number' || typeof r.y !== 'number') continue;
     let reach = r.radius || 0.2;
     for (const sn of r.sonars || []) reach = Math.max(reach, (sn.max_range || 0) + 0.5);
+    if (r.lasers) for (const l of r.lasers) reach = Math.max(reach, (l.range_max || 0) + 0.5);
     if (r.x + reach < vx0 || r.x - reach > vx1 || r.y + reach < vy0 || r.y - reach > vy1) continue;
     visible.push(r);
   }
@@ -166,6 +170,7 @@ export function render(ctx, view, dpr, state) {
     drawTrails(ctx, px, trails, robots, scene.sim_time);
   }
   drawCones(ctx, px, visible, visible.length <= FAINT_CONES_MAX_ROBOTS);
+  drawLasers(ctx, px, visible, selected);
   drawBodies(ctx, px, visible, selected);
 
   // Labels in screen space.
@@ -326,6 +331,56 @@ function drawCones(ctx, px, robots, faint = true) {
     ctx.strokeStyle = `rgba(${TRACKED_RGB}, 0.95)`;
     ctx.stroke(trackedOutline);
   }
+}
+
+// Laser scans: a dot at each return; for the selected robot, each ray as a faint line too.
+function drawLasers(ctx, px, robots, selected) {
+  const scanned = [];
+  for (const r of robots) {
+    if (!r.lasers || r.lasers.length === 0) continue;
+    if (r.id === selected) scanned.unshift(r);
+    else if (scanned.length < LASER_MAX_ROBOTS) scanned.push(r);
+  }
+  if (scanned.length === 0) return;
+  scanned.length = Math.min(scanned.length, LASER_MAX_ROBOTS);
+  const hits = new Path2D();
+  let rays = null;
+  const dot = 1.5 * px;
+  for (const r of scanned) {
+    const th = r.theta || 0;
+    const c = Math.cos(th);
+    const sn = Math.sin(th);
+    const withRays = r.id === selected;
+    for (const l of r.lasers) {
+      const m = l.mount || [0, 0, 0];
+      const ox = r.x + c * m[0] - sn * m[1];
+      const oy = r.y + sn * m[0] + c * m[1];
+      const ranges = l.ranges || [];
+      const inc = l.angle_increment || 0;
+      const base = th + m[2] + (l.angle_min || 0);
+      if (withRays) rays ||= new Path2D();
+      for (let i = 0; i < ranges.length; i++) {
+        const d = ranges[i];
+        const a = base + i * inc;
+        const ca = Math.cos(a);
+        const sa = Math.sin(a);
+        if (withRays) {
+          const reach = typeof d === 'number' ? d : l.range_max || 0;
+          rays.moveTo(ox, oy);
+          rays.lineTo(ox + reach * ca, oy + reach * sa);
+        }
+        if (typeof d !== 'number') continue;  // no return (or too close)
+        hits.rect(ox + d * ca - dot, oy + d * sa - dot, 2 * dot, 2 * dot);
+      }
+    }
+  }
+  if (rays) {
+    ctx.lineWidth = px;
+    ctx.strokeStyle = `rgba(${LASER_RGB}, 0.18)`;
+    ctx.stroke(rays);
+  }
+  ctx.fillStyle = `rgba(${LASER_RGB}, 0.9)`;
+  ctx.fill(hits);
 }
 
 function drawBodies(ctx, px, robots, selected) {
