@@ -175,6 +175,8 @@ def test_the_robots_bad_flags_are_refused(contained, capsys, extra):
     ["view", "--snapshot", "no/such/dir/x.png"], ["view", "--snapshot-timeout", "1e308"],
     ["demo", "--robots", "0"], ["demo", "--robots", "1000000"], ["demo", "--seed", "-1"],
     ["demo", "--http", "nowhere"], ["demo", "--json", "no/such/dir/x.json"],
+    ["demo", "--description", "no/such/robot.yaml"],
+    ["demo", "--description", str(MAPS / "d.yaml")],  # a map is not a robot
     ["eval", "--map", str(MAPS / "d.yaml"), "--seed", "9223372036854775807"],
     ["eval", "--map", str(MAPS / "d.yaml"), "--episodes", "0"],
     ["eval", "--map", str(MAPS / "d.yaml"), "--duration", "inf"],
@@ -192,7 +194,9 @@ def test_good_flags_still_start(contained, capsys):
                   "tcp/127.0.0.1:0"],
                  [*BASE["robot"], "--id", "r1", "--seed", "0", "--x-range", "1", "2",
                   "--y-range", "1", "2", "--spawn-timeout", "0"],
-                 ["view", "--max-fps", "1000", "--http", "[::1]:0"]):
+                 ["view", "--max-fps", "1000", "--http", "[::1]:0"],
+                 [*BASE["demo"], "--description",
+                  str(MAPS.parent / "common" / "descriptions" / "laser.yaml")]):
         assert outcome(argv, capsys) == "started", argv
 
 
