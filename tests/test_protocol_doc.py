@@ -25,7 +25,8 @@ EXAMPLE_HEADING = "## Example: a client in 40 lines of Python"
 EXAMPLE_ENDPOINT = "tcp/127.0.0.1:7447"
 EXAMPLE_ID = "example"
 # Placeholders for the parameters of the key builders in common/keys.py.
-PLACEHOLDERS = {"prefix": "P", "robot_id": "<id>", "sensor": "<sensor>", "leaf": "<leaf>"}
+PLACEHOLDERS = {"prefix": "P", "robot_id": "<id>", "sensor": "<sensor>", "leaf": "<leaf>",
+                "laser": "<laser>"}
 
 
 def doc_text() -> str:

@@ -164,7 +164,7 @@ rule server-gets-queries egress query "${QUERYABLES[@]}"
 rule server-replies ingress reply "${QUERYABLES[@]}"
 rule server-publishes ingress put \
     "$P/robots/*/sonar/*" "$P/robots/*/sonars" "$P/robots/*/odom" "$P/robots/*/collision" \
-    "$P/clock"
+    "$P/robots/*/scan/*" "$P/clock"
 rule server-sees-subscribers egress declare_subscriber "$P/**"
 rule server-subscribes-cmd-vel ingress declare_subscriber "$P/robots/*/cmd_vel"
 rule server-gets-cmd-vel egress put "$P/robots/*/cmd_vel"
