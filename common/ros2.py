@@ -88,6 +88,10 @@ def sonar_topic(robot_id: str, sensor: str) -> str:
     return _check_topic(f"/{robot_id}/sonar/{sensor}")
 
 
+def laser_topic(robot_id: str, laser: str) -> str:
+    return _check_topic(f"/{robot_id}/scan/{laser}")
+
+
 def odom_topic(robot_id: str) -> str:
     return _check_topic(f"/{robot_id}/odom")
 

@@ -4,7 +4,8 @@ tools and nodes (Jazzy and later, ``RMW_IMPLEMENTATION=rmw_zenoh_cpp``) see each
 with no bridge process. docs/ros2.md is the user's guide.
 
 One ROS node, ``/wallsim``. For each robot whose id and sensor names are valid ROS names:
-``/<id>/sonar/<sensor>`` (sensor_msgs/Range), ``/<id>/odom`` (nav_msgs/Odometry, frame
+``/<id>/sonar/<sensor>`` (sensor_msgs/Range), ``/<id>/scan/<laser>``
+(sensor_msgs/LaserScan), ``/<id>/odom`` (nav_msgs/Odometry, frame
 ``map``, child ``<id>/base_link``), a ``/<id>/cmd_vel`` subscription (geometry_msgs/Twist)
 and its frames on ``/tf``; one ``/clock`` with simulated time. Entities are declared at
 spawn and undeclared at delete, so the ROS graph follows the world. Commands from every
@@ -26,6 +27,7 @@ from common import ros2
 from common.errors import WallsimError
 from common.messages import RobotDescription
 from server.engine import StepResult, World
+from server.lasers import increment
 
 log = logging.getLogger("wallsim.server")
 
@@ -39,9 +41,10 @@ class RosLink:
     odom: ros2.Ros2Publisher
     cmd_vel: ros2.Ros2Subscriber
     sensor_frames: list[tuple[str, float, float, float]]  # (child frame, x, y, theta)
+    lasers: dict[str, ros2.Ros2Publisher]
 
     def entities(self) -> list:
-        return [*self.sonars.values(), self.odom, self.cmd_vel]
+        return [*self.sonars.values(), *self.lasers.values(), self.odom, self.cmd_vel]
 
 
 class Ros2Face:
@@ -64,7 +67,8 @@ class Ros2Face:
     def add_robot(self, robot_id: str, description: RobotDescription) -> None:
         """Declare the robot's ROS endpoints; a robot whose id or sensor names ROS refuses
         (ROS names: letters, digits and '_', no leading digit) gets none, and says why."""
-        names = [robot_id, *(s.name for s in description.sensors)]
+        names = [robot_id, *(s.name for s in description.sensors),
+                 *(laser.name for laser in description.lasers)]
         if not all(ros2.valid_ros_token(name) for name in names):
             log.warning("ros2: %s gets no ROS topics: its id and sensor names must be ROS "
                         "names (letters, digits, '_'; not starting with a digit)", robot_id)
@@ -85,7 +89,11 @@ class Ros2Face:
                 cmd_vel=keep(self.node.subscriber(ros2.cmd_vel_topic(robot_id), ros2.TWIST,
                                                   None)),
                 sensor_frames=[(ros2.sensor_frame(robot_id, s.name), s.pose.x, s.pose.y,
-                                s.pose.theta) for s in description.sensors])
+                                s.pose.theta)
+                               for s in (*description.sensors, *description.lasers)],
+                lasers={laser.name: keep(self.node.publisher(
+                    ros2.laser_topic(robot_id, laser.name), ros2.LASER_SCAN))
+                    for laser in description.lasers})
         except (WallsimError, zenoh.ZError):
             for entity in declared:
                 entity.undeclare()
@@ -120,6 +128,8 @@ class Ros2Face:
         """A step's readings as Range messages (right after the step: the readings' rows
         are the world's rows until it changes)."""
         readings = result.readings
+        if self.links and len(result.scans):
+            self._publish_scans(result, world)
         if not self.links or not len(readings.robot):
             return
         now = time.monotonic()
@@ -138,6 +148,26 @@ class Ros2Face:
                 stamp, ros2.sensor_frame(robot_id, sensor.name), value,
                 field_of_view=sensor.field_of_view, min_range=sensor.min_range,
                 max_range=sensor.max_range, variance=sensor.noise_std ** 2))
+
+    def _publish_scans(self, result: StepResult, world: World) -> None:
+        """Each laser scan of the step as a sensor_msgs/LaserScan (REP-117 ranges, as
+        wallsim's own LaserScan), while a ROS node subscribes to it."""
+        scans, now = result.scans, time.monotonic()
+        for k, (row, laser_row, stamp) in enumerate(zip(
+                scans.robot.tolist(), scans.laser.tolist(), scans.stamp.tolist())):
+            robot_id = world.robot_id(row)
+            link = self.links.get(robot_id)
+            if link is None:
+                continue
+            laser = world.laser(laser_row)
+            publisher = link.lasers.get(laser.name)
+            if publisher is None or not self._heard(publisher, now):
+                continue
+            publisher.put(ros2.encode_laser_scan(
+                stamp, ros2.sensor_frame(robot_id, laser.name), scans.ranges_of(k).tolist(),
+                angle_min=laser.min_angle, angle_max=laser.max_angle,
+                angle_increment=increment(laser), range_min=laser.min_range,
+                range_max=laser.max_range, scan_time=1.0 / laser.rate))
 
     def publish_odometry(self, world: World) -> None:
         """Each robot's Odometry, and one /tf message with every robot's frames: map to

@@ -172,6 +172,44 @@ def test_ros_tools_see_read_and_drive_a_robot(ros_server):
     assert "rosbot" in status(session).robots
 
 
+LASER_SCAN_HASH = "RIHS01_64c191398013af96509d518dac71d5164f9382553fce5c1f8cca5be7924bd828"
+
+
+def test_a_laser_is_a_laser_scan_topic_that_rosbags_decodes(tmp_path):
+    """common/descriptions/laser.yaml: a 241-ray front laser 0.1 m ahead of the centre; the
+    robot at x = 1.0 faces the arena wall (x = 0), so the middle ray returns 0.9 m."""
+    endpoint = free_endpoint()
+    child = wallsim("server", "--map", str(MAPS / "d.yaml"), "-l", endpoint,
+                    "--ros2", "--ros-domain-id", "4", "--description",
+                    str(MAPS.parent / "common" / "descriptions" / "laser.yaml"),
+                    "--spawn", f"lasbot@1.0,7.0,{math.pi}", log=tmp_path / "server.log")
+    session = peer = None
+    try:
+        session = open_client(endpoint)
+        wait_for_server(session)
+        peer = ros_peer(endpoint)
+        graph = Graph(peer, domain=4)
+        graph.until(lambda alive: "/lasbot/scan/front" in {e.topic for e in alive.values()})
+        samples: queue.Queue = queue.Queue()
+        key = f"4/lasbot/scan/front/sensor_msgs::msg::dds_::LaserScan_/{LASER_SCAN_HASH}"
+        data = peer.declare_subscriber(key, lambda s: samples.put(s.payload.to_bytes()))
+        payload = samples.get(timeout=WAIT)
+        rc.check_cdr(payload)
+        scan = JAZZY.deserialize_cdr(payload, "sensor_msgs/msg/LaserScan")
+        assert scan.header.frame_id == "lasbot/front"
+        assert (scan.angle_min, scan.angle_max) == pytest.approx((-2.0944, 2.0944), abs=1e-6)
+        assert scan.angle_increment == pytest.approx(2 * 2.0944 / 240, rel=1e-6)
+        assert (scan.range_min, scan.range_max) == pytest.approx((0.1, 4.0))
+        assert len(scan.ranges) == 241 and scan.ranges[120] == pytest.approx(0.9, abs=1e-4)
+        assert all(math.isinf(r) and r > 0 or 0.1 <= r <= 4.0 for r in scan.ranges)  # REP-117
+        data.undeclare()
+    finally:
+        for s in (peer, session):
+            if s is not None:
+                s.close()
+        stop_process(child)
+
+
 def test_a_wallsim_robot_and_the_viewer_work_beside_ros_traffic(ros_server):
     endpoint, session, peer, tmp_path = ros_server
     sonars = peer.declare_subscriber("3/**", lambda s: None)  # a ROS listener on everything
