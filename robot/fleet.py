@@ -30,6 +30,7 @@ from common.logs import Rejections
 from common.messages import (
     DeleteRequest,
     Error,
+    LaserScan,
     Range,
     Region,
     RobotDescription,
@@ -43,6 +44,7 @@ from common.messages import (
 )
 from common.session import Stopped
 from robot.controller import ControllerParams
+from robot.laser_sectors import sector_readings
 from robot.pilot import Pilot
 
 log = logging.getLogger("wallsim.robot")
@@ -119,6 +121,8 @@ class Fleet:
         self._pending: set[int] = set()     # members with readings not yet acted on
         self.quiet = len(self.members) > 1  # a fleet logs each member's changes at DEBUG
         self.sonars = frozenset(self.periods)  # only these readings are kept
+        # lasers whose sectors the controller reads as sonars (opt-in, robot/laser_sectors.py)
+        self.lasers = {laser.name: laser for laser in description.lasers if laser.sectors}
 
     @property
     def robot_ids(self) -> list[str]:
@@ -182,6 +186,17 @@ class Fleet:
             size = len(payload)
             self._inbox.append(("scan", member, (str(sample.key_expr), payload.to_bytes()
                                                  if size <= limit else size)))
+            self._wake.set()
+        return zenoh.handlers.Callback(callback, indirect=False)
+
+    def _on_laser(self, member: Member, laser):
+        limit = wire.CLIENT_LIMITS[LaserScan].max_bytes
+
+        def callback(sample: zenoh.Sample) -> None:
+            payload = sample.payload
+            size = len(payload)
+            self._inbox.append(("laser", member, (str(sample.key_expr), payload.to_bytes()
+                                                  if size <= limit else size, laser)))
             self._wake.set()
         return zenoh.handlers.Callback(callback, indirect=False)
 
@@ -251,6 +266,9 @@ class Fleet:
                                                congestion_control=block)
         member.entities = [
             s.declare_subscriber(keys.sonars_key(p, robot_id), self._on_scan(member)),
+            *[s.declare_subscriber(keys.scan_key(p, robot_id, name),
+                                   self._on_laser(member, laser))
+              for name, laser in self.lasers.items()],
             s.liveliness().declare_token(keys.alive_key(p, robot_id)),
         ]
 
@@ -280,9 +298,9 @@ class Fleet:
 
     def _handle(self, kind: str, member: Member, data) -> None:
         """One arrival for an attached member: a reading, or a re-spawn query's outcome."""
-        if kind == "scan":
-            key, payload = data
-            readings = self._scan_readings(key, payload)
+        if kind in ("scan", "laser"):
+            readings = (self._scan_readings(*data) if kind == "scan"
+                        else self._laser_readings(*data))
             if readings is None:
                 return
             member.latest.update(readings)
@@ -340,6 +358,28 @@ class Fleet:
             readings[name] = Range(scan.stamp, scan.seq, "", 0, 0.0, 0.0, 0.0, value)
         return readings
 
+    def _laser_readings(self, key: str, payload: bytes | int,
+                        laser) -> dict[str, Range] | None:
+        """A laser scan reduced to its sectors' readings, if it is one of this laser's
+        scans (within the limits, a finite stamp, seq >= 0, its ray count, no NaN);
+        anything else is dropped and counted (``bad_range``)."""
+        try:
+            if isinstance(payload, int):
+                raise wire.PayloadRefused("too_large", f"payload of {payload} bytes")
+            scan = wire.client_decode(payload, LaserScan)
+        except (wire.PayloadRefused, msgspec.DecodeError) as exc:
+            self.rejected.count("bad_range", lambda exc=exc: f"{wire.echo(key)}: {exc}")
+            return None
+        ranges = scan.ranges
+        if (not math.isfinite(scan.stamp) or scan.seq < 0 or len(ranges) != laser.rays
+                or any(math.isnan(r) for r in ranges)):
+            self.rejected.count("bad_range", lambda: f"{wire.echo(key)}: a stamp that is not "
+                                f"finite, a negative seq, not {laser.rays} rays, or a NaN")
+            return None
+        # seq -1: a sector's reading names no sonar tick (lockstep answers the sonars')
+        return {name: Range(stamp, -1, "", 0, 0.0, 0.0, 0.0, value)
+                for name, stamp, value in sector_readings(laser, scan.stamp, ranges)}
+
     def _housekeeping(self, now: float) -> None:
         for member in self.members:
             if (member.robot_id is not None and not member.asking
@@ -374,7 +414,8 @@ class Fleet:
         command = member.pilot.step(stamp, ((name, r.stamp, r.range)
                                             for name, r in snapshot.items()))
         seq = max(r.seq for r in snapshot.values() if r.stamp == stamp)
-        member.cmd.put(encode(Twist(command.linear, command.angular, seq)))
+        member.cmd.put(encode(Twist(command.linear, command.angular,
+                                    seq if seq >= 0 else None)))
         state = state_message(member.pilot, stamp)
         if state.behaviour != previous:
             (log.debug if self.quiet else log.info)(

@@ -83,9 +83,9 @@ def run(args) -> int:
     setup_logging()
     options = fleet_options(args)
     description = load_description(args.description)
-    if not description.sensors:
+    if not description.sensors and not any(laser.sectors for laser in description.lasers):
         raise WallsimError(args.description or "description", "sensors: the wall follower "
-                           "needs at least one sonar, got none")
+                           "needs at least one sonar (or a laser's sectors), got none")
     params = load_params(args.params)
     stop = stop_on_signals()
     fleet = None

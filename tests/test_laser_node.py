@@ -76,3 +76,45 @@ def test_the_viewer_forwards_the_laser_in_its_frames(server, tmp_path):
         query(session, keys.delete_key(P), DeleteRequest("seen"))
         code, _ = viewer.stop()
     assert code == 0
+
+
+SECTORS_ONLY = """\
+name: laser_only
+radius: 0.2
+sensors: []
+lasers:
+  - name: scan
+    pose: {x: 0.0, y: 0.0, theta: 0.0}
+    min_angle: -1.5708
+    max_angle: 1.5708
+    min_range: 0.3
+    max_range: 3.0
+    rays: 181
+    rate: 10.0
+    sectors:
+      - {name: left, angle: 0.7854, field_of_view: 0.5236}
+      - {name: right, angle: -0.7854, field_of_view: 0.5236}
+"""
+
+
+def test_a_wallsim_robot_follows_the_wall_with_its_lasers_sectors_over_zenoh(tmp_path):
+    """No sonar at all: the robot client reads its laser's scans (P/robots/<id>/scan/scan),
+    turns them into its two sectors and follows the wall as with sonars."""
+    from common.messages import Collision, RobotState
+    from support import stop_process, wallsim
+
+    description = tmp_path / "laser_only.yaml"
+    description.write_text(SECTORS_ONLY)
+    with running_server(tmp_path, "dd.yaml", realtime_factor=4.0) as (endpoint, _, session):
+        states = Inbox(session, keys.state_key(P, "lz"), RobotState)
+        bumps = Inbox(session, keys.collision_key(P, "lz"), Collision)
+        robot = wallsim("robot", "--id", "lz", "--description", str(description), "-e",
+                        endpoint, "--seed", "7", log=tmp_path / "robot.log")
+        try:
+            _, state = states.until(lambda s: s.mode == "following", timeout=60)
+            assert state.tracked_sonar in ("left", "right")
+            assert bumps.queue.empty()
+        finally:
+            stop_process(robot)
+            states.close()
+            bumps.close()
