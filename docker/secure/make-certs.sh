@@ -201,8 +201,9 @@ for id in "${ROBOTS[@]}"; do
     rule "$id-gets-replies" egress reply "${OWN[@]}"
     rule "$id-publishes" ingress put "$P/robots/$id/cmd_vel" "$P/robots/$id/state"
     rule "$id-subscribes-sonars" ingress declare_subscriber "$P/robots/$id/sonar/*" \
-        "$P/robots/$id/sonars"
-    rule "$id-gets-sonars" egress put "$P/robots/$id/sonar/*" "$P/robots/$id/sonars"
+        "$P/robots/$id/sonars" "$P/robots/$id/scan/*"
+    rule "$id-gets-sonars" egress put "$P/robots/$id/sonar/*" "$P/robots/$id/sonars" \
+        "$P/robots/$id/scan/*"
     rule "$id-token" ingress liveliness_token "$P/alive/robots/$id"
     policy "$id" "$id-asks" "$id-gets-replies" robot-sees-subscribers "$id-publishes" \
         "$id-subscribes-sonars" "$id-gets-sonars" "$id-token"
