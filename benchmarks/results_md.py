@@ -512,8 +512,9 @@ def noise_section() -> list[str]:
         commands(*(f"dd_noise_{level}_{w}" for level in NOISE for w in ("paper", "ext"))), "",
         "The extended controller's `filter` takes the median of each sonar's last three "
         "readings (one lost echo or outlier is gone; a tenth of a second of lag).", "",
-        "Not done: the laser scanner of the issue's item 7 (a `LaserScan` sensor cast by the "
-        "engine's kernels, its key and the viewer's drawing).", "",
+        "The laser scanner of the issue's item 7 (`LaserDescription`, `P/robots/<id>/scan/"
+        "<name>`, drawn by the viewer, sectors read as sonars: docs/protocol.md) is not "
+        "measured on this page.", "",
     ]
 
 
@@ -600,11 +601,13 @@ def goals_section() -> list[str]:
                  or "not run", "**met** (reported)" if all(a and b for _, a, b in noise)
                  else "-"])
     rows.append(["7", "a laser scanner (LaserScan on `P/robots/<id>/scan/<name>`, drawn by "
-                 "the viewer)", "not built", "**not met**"])
+                 "the viewer)", "built on main (server/lasers.py, docs/protocol.md, "
+                 "common/descriptions/laser.yaml); no eval run of a laser robot here",
+                 "built, not measured"])
     rows.append(["done when", "the viewer shows obstacles, robot-robot collisions, the laser "
-                 "and faulty sensors", "obstacles are walls and are drawn; robot-robot "
-                 "collisions are on `.../collision` (`hit`); nothing in the viewer marks a "
-                 "faulty sensor or a robot-robot contact", "**not met**"])
+                 "and faulty sensors", "obstacles (walls), collisions (a ring, magenta for a "
+                 "robot) and lasers are drawn; nothing marks a faulty sensor",
+                 "**not met** (faulty sensors)"])
     return [
         "### The issue's goals", "",
         "Each goal of issue 10 with the figure measured for it (the tables below have the "

@@ -207,9 +207,6 @@ def add_arguments(parser) -> None:
     parser.add_argument("--params", type=flags.input_file, default=None, metavar="FILE",
                         help="the robots' wall follower parameters (e.g. "
                         "robot/params/wall_follower_extended.yaml)")
-    parser.add_argument("--description", type=flags.input_file, default=None, metavar="FILE",
-                        help="the robots' description (e.g. "
-                        "common/descriptions/front_sonar.yaml)")
     parser.add_argument("--follow", choices=FOLLOW_CHOICES, default=None,
                         help="the wall the robots follow (default: the params file's)")
     parser.add_argument("--duration", type=flags.number(0.001, 1e6, unit="s"),
@@ -222,6 +219,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--json", type=flags.output_file, default=None, metavar="OUT",
                         help="write the summary as JSON")
     parser.add_argument("--headless", action="store_true", help="no viewer")
+    parser.add_argument("--description", type=flags.input_file, default=None, metavar="FILE",
+                        help="the robots' description YAML (e.g. "
+                        "common/descriptions/laser.yaml: a laser the viewer draws; "
+                        "common/descriptions/front_sonar.yaml: a sonar ahead, for the "
+                        "extended controller)")
     parser.add_argument("--http", default="127.0.0.1:8000", metavar="HOST:PORT",
                         help="where the viewer serves its page (default %(default)s)")
     parser.add_argument("--prefix", type=flags.prefix, default=keys.DEFAULT_PREFIX)

@@ -33,6 +33,7 @@ from common.messages import (
 from common.messages import FOLLOWING, SEARCHING
 from common.processes import start_wallsim, stop
 from common.session import make_config, open_session, wait_for_status
+from robot.laser_sectors import sector_readings
 from robot.pilot import Pilot
 from server.engine import PlacementError, World
 
@@ -116,13 +117,16 @@ def run_inproc_robots(spec: EpisodeSpec, world_map, description: RobotDescriptio
             record.xy.append((float(x), float(y)))
             record.heading.append(float(theta))
         readings = result.readings
-        if not len(readings):
+        if not len(readings) and not len(result.scans):
             continue  # every sonar silent: the robot client has nothing to answer
         names = map(world.sensor_name, readings.sensor.tolist())
         each: dict[int, list] = {}  # robot row -> its readings (none: nothing to answer)
         for row, name, stamp, value in zip(readings.robot.tolist(), names,
                                            readings.stamp.tolist(), readings.range.tolist()):
             each.setdefault(row, []).append((name, stamp, value))
+        for row, sectors in _sector_readings(world, result.scans).items():
+            if sectors:  # its lasers' sectors (opt-in), after its sonars
+                each.setdefault(row, []).extend(sectors)
         for row, robot_readings in each.items():
             robot_id = world.robot_id(row)
             command = pilots[robot_id].step(result.sim_time, robot_readings)
@@ -157,6 +161,17 @@ def _spawn_apart(world: World, robot_id: str, description, spec: EpisodeSpec, k:
 
 PLACEMENT_ATTEMPTS = 50
 MAX_ROBOTS = 1000  # seeds of robot k's further attempts stay clear of the other robots'
+
+
+def _sector_readings(world: World, scans) -> dict[int, list]:
+    """The step's scans reduced to their lasers' sectors (robot/laser_sectors.py), by robot
+    row."""
+    out: dict[int, list] = {}
+    for k, (laser_row, row) in enumerate(zip(scans.laser.tolist(), scans.robot.tolist())):
+        out.setdefault(row, []).extend(sector_readings(world.laser(laser_row),
+                                                       float(scans.stamp[k]),
+                                                       scans.ranges_of(k)))
+    return out
 
 
 # ---------------------------------------------------------------------- over Zenoh

@@ -164,7 +164,7 @@ rule server-gets-queries egress query "${QUERYABLES[@]}"
 rule server-replies ingress reply "${QUERYABLES[@]}"
 rule server-publishes ingress put \
     "$P/robots/*/sonar/*" "$P/robots/*/sonars" "$P/robots/*/odom" "$P/robots/*/collision" \
-    "$P/clock"
+    "$P/robots/*/scan/*" "$P/clock"
 rule server-sees-subscribers egress declare_subscriber "$P/**"
 rule server-subscribes-cmd-vel ingress declare_subscriber "$P/robots/*/cmd_vel"
 rule server-gets-cmd-vel egress put "$P/robots/*/cmd_vel"
@@ -202,8 +202,9 @@ for id in "${ROBOTS[@]}"; do
     rule "$id-gets-replies" egress reply "${OWN[@]}"
     rule "$id-publishes" ingress put "$P/robots/$id/cmd_vel" "$P/robots/$id/state"
     rule "$id-subscribes-sonars" ingress declare_subscriber "$P/robots/$id/sonar/*" \
-        "$P/robots/$id/sonars"
-    rule "$id-gets-sonars" egress put "$P/robots/$id/sonar/*" "$P/robots/$id/sonars"
+        "$P/robots/$id/sonars" "$P/robots/$id/scan/*"
+    rule "$id-gets-sonars" egress put "$P/robots/$id/sonar/*" "$P/robots/$id/sonars" \
+        "$P/robots/$id/scan/*"
     rule "$id-token" ingress liveliness_token "$P/alive/robots/$id"
     policy "$id" "$id-asks" "$id-gets-replies" robot-sees-subscribers "$id-publishes" \
         "$id-subscribes-sonars" "$id-gets-sonars" "$id-token"

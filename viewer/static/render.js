@@ -8,6 +8,8 @@ export const TRAIL_MAX_ROBOTS = 300; // above this, trails are neither kept nor 
 const LABEL_MAX_ROBOTS = 200;        // above this, ids are drawn only when zoomed in
 const FAINT_CONES_MAX_ROBOTS = 300;  // above this (on screen), cones with no return are not
                                      // filled: faint, they cost the most overdraw
+const LASER_MAX_ROBOTS = 20;         // lasers' hit points are drawn for at most this many
+                                     // robots on screen (the selected one first); its rays too
 
 const COLOUR = {
   background: '#1e2530',
@@ -24,6 +26,11 @@ const COLOUR = {
   label: '#1b2330',
   labelHalo: 'rgba(247, 248, 250, 0.9)',
 };
+// Collisions: a ring where the body stopped, for BUMP_SHOWN simulated seconds, fading;
+// red for a wall, magenta for another robot (the engine's Collision.hit).
+const BUMP_SHOWN = 3.0;
+const BUMP_WALL_RGB = '229, 72, 77';
+const BUMP_ROBOT_RGB = '200, 60, 200';
 const CLASSES = ['searching', 'following', 'unknown'];
 
 // Sonar cones: fill colour (r, g, b) of untracked and tracked sonars, and how dark a
@@ -31,6 +38,7 @@ const CLASSES = ['searching', 'following', 'unknown'];
 const CONE_RGB = '88, 104, 128';
 const TRACKED_RGB = '242, 140, 40';
 const TOO_CLOSE_RGB = '229, 72, 77';
+const LASER_RGB = '214, 40, 120';
 const CONE_LEVELS = 6;
 const NO_RETURN_ALPHA = 0.07;
 const coneAlpha = (level) => 0.16 + 0.42 * (level / (CONE_LEVELS - 1));
@@ -158,6 +166,7 @@ export function render(ctx, view, dpr, state) {
     if (typeof r.x !== 'number' || typeof r.y !== 'number') continue;
     let reach = r.radius || 0.2;
     for (const sn of r.sonars || []) reach = Math.max(reach, (sn.max_range || 0) + 0.5);
+    if (r.lasers) for (const l of r.lasers) reach = Math.max(reach, (l.range_max || 0) + 0.5);
     if (r.x + reach < vx0 || r.x - reach > vx1 || r.y + reach < vy0 || r.y - reach > vy1) continue;
     visible.push(r);
   }
@@ -166,7 +175,9 @@ export function render(ctx, view, dpr, state) {
     drawTrails(ctx, px, trails, robots, scene.sim_time);
   }
   drawCones(ctx, px, visible, visible.length <= FAINT_CONES_MAX_ROBOTS);
+  drawLasers(ctx, px, visible, selected);
   drawBodies(ctx, px, visible, selected);
+  drawBumps(ctx, px, visible, scene.sim_time);
 
   // Labels in screen space.
   const showLabels = robots.length <= LABEL_MAX_ROBOTS || 0.2 * s >= 8;
@@ -326,6 +337,88 @@ function drawCones(ctx, px, robots, faint = true) {
     ctx.strokeStyle = `rgba(${TRACKED_RGB}, 0.95)`;
     ctx.stroke(trackedOutline);
   }
+}
+
+// The recent collisions of the robots on screen, each as a ring at the stopped pose (a
+// robot-robot contact also links the two bodies, when the other is on screen too).
+export function recentBumps(robots, now) {
+  const byId = new Map(robots.map((r) => [r.id, r]));
+  const bumps = [];
+  for (const r of robots) {
+    const b = r.bump;
+    if (!b || typeof now !== 'number' || !(now - b.stamp >= 0 && now - b.stamp < BUMP_SHOWN)) continue;
+    const other = b.hit && b.hit !== 'wall' ? byId.get(b.hit) : undefined;
+    bumps.push({ robot: r, x: b.x, y: b.y, age: now - b.stamp,
+                 kind: b.hit === 'wall' ? 'wall' : (b.hit ? 'robot' : 'unknown'), other });
+  }
+  return bumps;
+}
+
+function drawBumps(ctx, px, robots, now) {
+  for (const bump of recentBumps(robots, now)) {
+    const alpha = 0.9 * (1 - bump.age / BUMP_SHOWN);
+    const rgb = bump.kind === 'robot' ? BUMP_ROBOT_RGB : BUMP_WALL_RGB;
+    const ring = (bump.robot.radius || 0.2) + 8 * px;
+    ctx.lineWidth = 3 * px;
+    ctx.strokeStyle = `rgba(${rgb}, ${alpha})`;
+    ctx.beginPath();
+    ctx.arc(bump.x, bump.y, ring, 0, Math.PI * 2);
+    if (bump.other) {
+      ctx.moveTo(bump.x, bump.y);
+      ctx.lineTo(bump.other.x, bump.other.y);
+    }
+    ctx.stroke();
+  }
+}
+
+// Laser scans: a dot at each return; for the selected robot, each ray as a faint line too.
+function drawLasers(ctx, px, robots, selected) {
+  const scanned = [];
+  for (const r of robots) {
+    if (!r.lasers || r.lasers.length === 0) continue;
+    if (r.id === selected) scanned.unshift(r);
+    else if (scanned.length < LASER_MAX_ROBOTS) scanned.push(r);
+  }
+  if (scanned.length === 0) return;
+  scanned.length = Math.min(scanned.length, LASER_MAX_ROBOTS);
+  const hits = new Path2D();
+  let rays = null;
+  const dot = 1.5 * px;
+  for (const r of scanned) {
+    const th = r.theta || 0;
+    const c = Math.cos(th);
+    const sn = Math.sin(th);
+    const withRays = r.id === selected;
+    for (const l of r.lasers) {
+      const m = l.mount || [0, 0, 0];
+      const ox = r.x + c * m[0] - sn * m[1];
+      const oy = r.y + sn * m[0] + c * m[1];
+      const ranges = l.ranges || [];
+      const inc = l.angle_increment || 0;
+      const base = th + m[2] + (l.angle_min || 0);
+      if (withRays) rays ||= new Path2D();
+      for (let i = 0; i < ranges.length; i++) {
+        const d = ranges[i];
+        const a = base + i * inc;
+        const ca = Math.cos(a);
+        const sa = Math.sin(a);
+        if (withRays) {
+          const reach = typeof d === 'number' ? d : l.range_max || 0;
+          rays.moveTo(ox, oy);
+          rays.lineTo(ox + reach * ca, oy + reach * sa);
+        }
+        if (typeof d !== 'number') continue;  // no return (or too close)
+        hits.rect(ox + d * ca - dot, oy + d * sa - dot, 2 * dot, 2 * dot);
+      }
+    }
+  }
+  if (rays) {
+    ctx.lineWidth = px;
+    ctx.strokeStyle = `rgba(${LASER_RGB}, 0.18)`;
+    ctx.stroke(rays);
+  }
+  ctx.fillStyle = `rgba(${LASER_RGB}, 0.9)`;
+  ctx.fill(hits);
 }
 
 function drawBodies(ctx, px, robots, selected) {
