@@ -372,7 +372,9 @@ def robots_section() -> list[str]:
         "controller meets the other robots with what it meets walls and obstacles with: "
         "`avoid` for what the front sonar sees ahead, `give_way` (stop for something close "
         "on the right that moves: priority to the right) for a robot coming from the "
-        "side.", "",
+        "side. **Not enough:** the goal (no collision, 95 % of robots successful) is not "
+        "met. Both layers were tuned when the engine's robots still passed through each "
+        "other; which encounters they miss is not analysed yet.", "",
     ]
 
 
@@ -539,13 +541,17 @@ def _success_and_bumps(names, success: float, bumps: int):
 
 
 def _on_inner(name: str):
-    """Episodes of d_small on its 1 m inner D (wall1), and of them the successful ones."""
+    """Episodes of d_small: in all, on its 1 m inner D (wall1), of them settled on it (within
+    the limits for the rest of the episode, 95 %), and of them successful."""
     report = load(name)
     if not report:
         return None
     rows = report["episodes"]
     on = [e for e in rows if e["wall"] == "wall1"]
-    return len(rows), len(on), sum(bool(e["success"]) for e in on)
+    settled = [e for e in on if e.get("settled_at") is not None]
+    times = sorted(e["settled_at"] for e in settled)
+    median = (times[(len(times) - 1) // 2] + times[len(times) // 2]) / 2 if times else None
+    return len(rows), len(on), len(settled), sum(bool(e["success"]) for e in on), median
 
 
 def goals_section() -> list[str]:
@@ -582,11 +588,13 @@ def goals_section() -> list[str]:
                       ("d_small_ext_inner", "extended, `--follow inner`")):
         counted = _on_inner(name)
         if counted:
-            total, on, ok = counted
+            total, on, settled, ok, median = counted
             rows.append(["5", f"small inner D, {how}: follows the 1 m inner D in >= 90 % "
                          "of 100 episodes (paper: 70 %, 182 losses, 97 on the outer D)",
-                         f"{on} of {total} on the inner D, {ok} of them successful",
-                         _goal(ok >= 0.9 * total)])
+                         f"{on} of {total} on the inner D, {settled} settled on it (median "
+                         f"{num(median, '.0f', ' s')}), {ok} successful over the whole "
+                         "episode (the time spent leaving the outer D counts against it)",
+                         _goal(settled >= 0.9 * total)])
     for m in ("open_d", "open_d_inner", "open_d_outer"):
         s = _summary(f"{m}_ext")
         rows.append(["6", f"open floor `{m}`, extended: >= 95 % success, time to settle "
@@ -611,7 +619,10 @@ def goals_section() -> list[str]:
     return [
         "### The issue's goals", "",
         "Each goal of issue 10 with the figure measured for it (the tables below have the "
-        "rest), judged by this page's script from the JSON.", "",
+        "rest), judged by this page's script from the JSON. Item 2 is the one measured "
+        "goal not met: since robots see and block each other (the engine's default, not "
+        "yet when the extended controller was tuned), four robots in the `dd` ring bump "
+        "into each other, and give_way and avoid do not prevent it.", "",
         table(["item", "goal", "measured", ""], rows), "",
     ]
 
