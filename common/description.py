@@ -101,6 +101,9 @@ def validate_description(description: RobotDescription, source: str,
                                   else ""))
         need(_in(s.noise_std, 0, MAX_RANGE), f"{where}.noise_std", s.noise_std,
              _span(0, MAX_RANGE), " m")
+        for name in ("noise_proportional", "dropout_probability", "outlier_probability"):
+            value = getattr(s, name)  # range noise beyond the paper's (server/faults.py)
+            need(_in(value, 0, 1), f"{where}.{name}", value, _span(0, 1), "")
     _validate_lasers(d, source, max_rate, need, seen)
     return description
 

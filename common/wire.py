@@ -53,6 +53,7 @@ SERVER_LIMITS: dict[str, Limits] = {
     "status": Limits(4 * KIB),        # it is still held to a size
     "stats": Limits(4 * KIB),
     "description": Limits(4 * KIB),
+    "faults": Limits(4 * KIB, max_length=64),  # at most 64 faults in one request
 }
 
 # What the robot client and the viewer accept from the server, by message type.

@@ -35,9 +35,19 @@ from common.processes import start_wallsim, stop
 from common.session import make_config, open_session, wait_for_status
 from robot.laser_sectors import sector_readings
 from robot.pilot import Pilot
-from server.engine import World
+from server.engine import PlacementError, World
 
 EPISODE_ROBOT = "robot0"
+ROBOT_SEED_STRIDE = 1_000_003  # robot k of an episode with seed s draws its start from s + k * this
+
+
+def robot_ids(count: int) -> list[str]:
+    """The robots of an episode: robot0 (seeded by the episode's seed, as with one), robot1..."""
+    return [f"robot{k}" for k in range(count)]
+
+
+def robot_seed(seed: int, k: int) -> int:
+    return seed + k * ROBOT_SEED_STRIDE
 
 
 @dataclass(frozen=True)
@@ -46,6 +56,7 @@ class EpisodeSpec:
     seed: int
     duration: float  # simulated seconds
     region: Region | None = None
+    robots: int = 1  # robots in the episode's world, each from its own random start
 
 
 @dataclass
@@ -57,6 +68,8 @@ class EpisodeRecord:
     t: list[float] = field(default_factory=list)      # at every sensor tick
     xy: list[tuple[float, float]] = field(default_factory=list)
     tracked: list[bool] = field(default_factory=list)
+    heading: list[float] = field(default_factory=list)  # the true theta at each sample
+    robot: str = EPISODE_ROBOT
     collisions: int = 0
     found_wall_at: float | None = None
     tracking_losses: int = 0
@@ -68,41 +81,96 @@ class EpisodeRecord:
 def run_inproc(spec: EpisodeSpec, world_map, description: RobotDescription, params,
                faults=()) -> EpisodeRecord:
     """One episode with the engine and the controller in this process (no Zenoh): the
-    engine-controller loop of server/engine.py and robot/pilot.py, with no transport."""
+    engine-controller loop of server/engine.py and robot/pilot.py, with no transport.
+    The record of robot0 (``run_inproc_robots`` gives every robot's)."""
+    return run_inproc_robots(spec, world_map, description, params, faults)[0]
+
+
+def run_inproc_robots(spec: EpisodeSpec, world_map, description: RobotDescription, params,
+                      faults=()) -> list[EpisodeRecord]:
+    """One episode with ``spec.robots`` robots in one world, each with its own pilot (robot
+    k placed from seed ``robot_seed(spec.seed, k)``); a record per robot, in id order."""
     world = World(world_map, faults=list(faults))
     world.reset(spec.seed)
-    placement = world.spawn(EPISODE_ROBOT, description, region=spec.region, seed=spec.seed)
-    pilot = Pilot(description, params)
-    record = EpisodeRecord(spec, (placement.pose.x, placement.pose.y, placement.pose.theta),
-                           start_fallback=placement.fallback, start_tries=placement.tries)
+    ids = robot_ids(spec.robots)
+    pilots, records = {}, {}
+    for k, robot_id in enumerate(ids):
+        placement = _spawn_apart(world, robot_id, description, spec, k)
+        pilots[robot_id] = Pilot(description, params)
+        pose = placement.pose
+        records[robot_id] = EpisodeRecord(spec, (pose.x, pose.y, pose.theta), robot=robot_id,
+                                          start_fallback=placement.fallback,
+                                          start_tries=placement.tries)
+    rows = [world.row(robot_id) for robot_id in ids]
     while world.sim_time < spec.duration - 1e-9:
         result = world.step_to_next_reading()
-        record.collisions += sum(e.stamp <= spec.duration + 1e-9 for e in result.collisions)
+        for event in result.collisions:
+            if event.stamp <= spec.duration + 1e-9:
+                records[event.robot_id].collisions += 1
         if result.sim_time > spec.duration + 1e-9:
             break
-        x, y, _ = world.poses()[0]  # a sample per sensor tick, as the lockstep odometry
-        record.t.append(result.sim_time)
-        record.xy.append((float(x), float(y)))
-        readings = result.readings  # all this one robot's
-        sectors = _sector_readings(world, result.scans)  # its lasers' sectors (opt-in)
-        if not len(readings) and not sectors:
+        poses = world.poses()  # a sample per sensor tick, as the lockstep odometry
+        for robot_id, row in zip(ids, rows):
+            x, y, theta = poses[row]
+            record = records[robot_id]
+            record.t.append(result.sim_time)
+            record.xy.append((float(x), float(y)))
+            record.heading.append(float(theta))
+        readings = result.readings
+        if not len(readings) and not len(result.scans):
             continue  # every sonar silent: the robot client has nothing to answer
         names = map(world.sensor_name, readings.sensor.tolist())
-        command = pilot.step(result.sim_time, [*zip(names, readings.stamp.tolist(),
-                                                    readings.range.tolist()), *sectors])
-        world.command(EPISODE_ROBOT, command.linear, command.angular)
-    record.found_wall_at = pilot.state.wall_found_at
-    record.tracking_losses = pilot.state.tracking_losses
-    record.tracked = _tracked_at(record)
-    return record
+        each: dict[int, list] = {}  # robot row -> its readings (none: nothing to answer)
+        for row, name, stamp, value in zip(readings.robot.tolist(), names,
+                                           readings.stamp.tolist(), readings.range.tolist()):
+            each.setdefault(row, []).append((name, stamp, value))
+        for row, sectors in _sector_readings(world, result.scans).items():
+            if sectors:  # its lasers' sectors (opt-in), after its sonars
+                each.setdefault(row, []).extend(sectors)
+        for row, robot_readings in each.items():
+            robot_id = world.robot_id(row)
+            command = pilots[robot_id].step(result.sim_time, robot_readings)
+            world.command(robot_id, command.linear, command.angular)
+    for robot_id in ids:
+        record, state = records[robot_id], pilots[robot_id].state
+        record.found_wall_at = state.wall_found_at
+        record.tracking_losses = state.tracking_losses
+        record.tracked = _tracked_at(record)
+    return [records[robot_id] for robot_id in ids]
 
 
-def _sector_readings(world: World, scans) -> list:
-    """The step's scans reduced to their lasers' sectors (robot/laser_sectors.py)."""
-    out = []
-    for k, laser_row in enumerate(scans.laser.tolist()):
-        out += sector_readings(world.laser(laser_row), float(scans.stamp[k]),
-                               scans.ranges_of(k))
+def _spawn_apart(world: World, robot_id: str, description, spec: EpisodeSpec, k: int):
+    """Robot k from seed robot_seed(seed, k); while its body overlaps an earlier robot's
+    (the engine refuses that, or gives the map's default pose), again from further seeds."""
+    for attempt in range(PLACEMENT_ATTEMPTS):
+        seed = robot_seed(spec.seed, k) + attempt * ROBOT_SEED_STRIDE * MAX_ROBOTS
+        try:
+            placement = world.spawn(robot_id, description, region=spec.region, seed=seed)
+        except PlacementError:
+            if k == 0:
+                raise
+            continue
+        pose, others = placement.pose, world.poses()[:-1]
+        if not len(others) or np.min(np.hypot(others[:, 0] - pose.x, others[:, 1] - pose.y)) \
+                > 2 * description.radius + 1e-9:
+            return placement
+        world.remove(robot_id)
+    raise WallsimError(robot_id, f"no start clear of the other robots in "
+                       f"{PLACEMENT_ATTEMPTS} tries")
+
+
+PLACEMENT_ATTEMPTS = 50
+MAX_ROBOTS = 1000  # seeds of robot k's further attempts stay clear of the other robots'
+
+
+def _sector_readings(world: World, scans) -> dict[int, list]:
+    """The step's scans reduced to their lasers' sectors (robot/laser_sectors.py), by robot
+    row."""
+    out: dict[int, list] = {}
+    for k, (laser_row, row) in enumerate(zip(scans.laser.tolist(), scans.robot.tolist())):
+        out.setdefault(row, []).extend(sector_readings(world.laser(laser_row),
+                                                       float(scans.stamp[k]),
+                                                       scans.ranges_of(k)))
     return out
 
 
@@ -150,71 +218,99 @@ class LockstepServer:
 
 
 def run_zenoh(spec: EpisodeSpec, server: LockstepServer, log_path: Path,
-              description: Path | None, params: Path | None) -> EpisodeRecord:
-    """One episode: reset the lockstep server, start a real robot process, record."""
+              description: Path | None, params: Path | None,
+              follow: str | None = None) -> EpisodeRecord:
+    """One episode over Zenoh; robot0's record (``run_zenoh_robots`` gives every robot's)."""
+    return run_zenoh_robots(spec, server, log_path, description, params, follow)[0]
+
+
+def run_zenoh_robots(spec: EpisodeSpec, server: LockstepServer, log_path: Path,
+                     description: Path | None, params: Path | None,
+                     follow: str | None = None) -> list[EpisodeRecord]:
+    """One episode: reset the lockstep server, start a real robot process per robot of the
+    spec (robot k seeded as in ``run_inproc_robots``), record each one."""
     p = server.prefix
     server.query(keys.reset_key(p), ResetRequest(seed=spec.seed), ServerStatus)
-    record = EpisodeRecord(spec)
+    ids = robot_ids(spec.robots)
+    records = {robot_id: EpisodeRecord(spec, robot=robot_id) for robot_id in ids}
     samples: queue.SimpleQueue = queue.SimpleQueue()
     lock = threading.Lock()
     within = spec.duration + 1e-9
+    modes: dict[str, list] = {robot_id: [] for robot_id in ids}  # each state message's mode
 
     def on_odom(sample) -> None:
-        samples.put(decode(sample.payload.to_bytes(), Odometry))
-
-    modes = []  # the controller's mode at each state message (every change is one)
+        samples.put((keys.robot_id_of(str(sample.key_expr), p),
+                     decode(sample.payload.to_bytes(), Odometry)))
 
     def on_state(sample) -> None:
+        robot_id = keys.robot_id_of(str(sample.key_expr), p)
         message = decode(sample.payload.to_bytes(), RobotState)
-        if message.stamp > within:
+        if message.stamp > within or robot_id not in records:
             return
         with lock:
+            record, seen = records[robot_id], modes[robot_id]
             if message.mode == FOLLOWING and record.found_wall_at is None:
                 record.found_wall_at = message.stamp
-            if message.mode == SEARCHING and modes and modes[-1] == FOLLOWING:
+            if message.mode == SEARCHING and seen and seen[-1] == FOLLOWING:
                 record.tracking_losses += 1  # the wall given up
-            modes.append(message.mode)
+            seen.append(message.mode)
 
     def on_collision(sample) -> None:
+        robot_id = keys.robot_id_of(str(sample.key_expr), p)
         event = decode(sample.payload.to_bytes(), Collision)
-        if event.stamp <= within:
+        if event.stamp <= within and robot_id in records:
             with lock:
-                record.collisions += 1
+                records[robot_id].collisions += 1
 
     session = server.session
-    subscribers = [
-        session.declare_subscriber(keys.odom_key(p, EPISODE_ROBOT), on_odom),
-        session.declare_subscriber(keys.state_key(p, EPISODE_ROBOT), on_state),
-        session.declare_subscriber(keys.collision_key(p, EPISODE_ROBOT), on_collision),
-    ]
-    argv = ["robot", "--id", EPISODE_ROBOT, "-e", server.endpoint, "--seed", str(spec.seed),
-            "--prefix", p]
-    if spec.region is not None:
-        argv += ["--x-range", *map(repr, spec.region.x), "--y-range", *map(repr, spec.region.y)]
-    if description is not None:
-        argv += ["--description", str(description)]
-    if params is not None:
-        argv += ["--params", str(params)]
+    subscribers = []
+    for robot_id in ids:
+        subscribers += [
+            session.declare_subscriber(keys.odom_key(p, robot_id), on_odom),
+            session.declare_subscriber(keys.state_key(p, robot_id), on_state),
+            session.declare_subscriber(keys.collision_key(p, robot_id), on_collision),
+        ]
+    robots = []
     with open(log_path, "ab") as log:
-        robot = start_wallsim(argv, log)
         try:
-            while True:
+            for k, robot_id in enumerate(ids):
+                argv = ["robot", "--id", robot_id, "-e", server.endpoint, "--seed",
+                        str(robot_seed(spec.seed, k)), "--prefix", p]
+                if spec.region is not None:
+                    argv += ["--x-range", *map(repr, spec.region.x),
+                             "--y-range", *map(repr, spec.region.y)]
+                if description is not None:
+                    argv += ["--description", str(description)]
+                if params is not None:
+                    argv += ["--params", str(params)]
+                if follow is not None:
+                    argv += ["--follow", follow]
+                robots.append(start_wallsim(argv, log))
+            finished: set[str] = set()
+            while len(finished) < len(ids):
                 try:
-                    odom = samples.get(timeout=30)
+                    robot_id, odom = samples.get(timeout=30)
                 except queue.Empty:
-                    raise WallsimError(log_path, "the robot stopped answering") from None
+                    raise WallsimError(log_path, "the robots stopped answering") from None
+                record = records.get(robot_id)
+                if record is None or robot_id in finished:
+                    continue
                 if odom.seq == 0:
                     record.start = (odom.x, odom.y, odom.theta)
                 if odom.stamp > within:
-                    break  # the answers to the last tick (its state) came before this
+                    finished.add(robot_id)  # the answers to the last tick came before this
+                    continue
                 record.t.append(odom.stamp)
                 record.xy.append((odom.x, odom.y))
+                record.heading.append(odom.theta)
         finally:
-            stop(robot)
+            for robot in robots:
+                stop(robot)
             for subscriber in subscribers:
                 subscriber.undeclare()
-    record.tracked = _tracked_at(record)
-    return record
+    for record in records.values():
+        record.tracked = _tracked_at(record)
+    return [records[robot_id] for robot_id in ids]
 
 
 def replay_placement(spec: EpisodeSpec, world_map, description: RobotDescription):
@@ -234,6 +330,10 @@ def _tracked_at(record: EpisodeRecord) -> list[bool]:
 def as_arrays(record: EpisodeRecord) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return (np.asarray(record.t, float), np.asarray(record.xy, float).reshape(-1, 2),
             np.asarray(record.tracked, bool))
+
+
+def headings(record: EpisodeRecord) -> np.ndarray | None:
+    return np.asarray(record.heading, float) if len(record.heading) == len(record.t) else None
 
 
 def start_pose(record: EpisodeRecord) -> dict:

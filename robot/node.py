@@ -25,7 +25,7 @@ from common.session import (
     open_session,
     stop_on_signals,
 )
-from robot.controller import load_params
+from robot.controller import FOLLOW_CHOICES, load_params, with_follow
 from robot.fleet import Fleet, FleetOptions
 
 log = logging.getLogger("wallsim.robot")
@@ -46,6 +46,9 @@ def add_arguments(parser) -> None:
                         help="robot description YAML (default: the shipped default robot)")
     parser.add_argument("--params", type=flags.input_file, default=None, metavar="FILE",
                         help="wall follower parameters YAML (default: the shipped defaults)")
+    parser.add_argument("--follow", choices=FOLLOW_CHOICES, default=None,
+                        help="the wall to follow: any (the paper's: the first met), outer, "
+                        "inner, left, right (default: the params file's)")
     add_region_arguments(parser)
     parser.add_argument("--seed", type=flags.seed, default=None,
                         help="start pose seed, in [0, 2^63) (with --count: robot i gets "
@@ -86,7 +89,7 @@ def run(args) -> int:
     if not description.sensors and not any(laser.sectors for laser in description.lasers):
         raise WallsimError(args.description or "description", "sensors: the wall follower "
                            "needs at least one sonar (or a laser's sectors), got none")
-    params = load_params(args.params)
+    params = with_follow(load_params(args.params), args.follow)
     stop = stop_on_signals()
     fleet = None
     try:

@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from common.messages import Pose, Region, RobotDescription, SensorDescription
+from server.faults import NO_NOISE, Fault, ReadingFaults, noise_of
 from server import kernels
 from server.faults import Fault
 from server.geometry import SegmentGrid
@@ -183,6 +184,7 @@ class _Body:
     mounts: np.ndarray   # (k, 3)
     ranges: np.ndarray   # (k, 2) min, max
     noise: np.ndarray    # (k,)
+    extra: np.ndarray    # (k,) bool: range noise beyond noise_std (server/faults.py)
     periods: np.ndarray  # (k,)
     cones: list          # (field_of_view, rays) per sensor
 
@@ -222,6 +224,11 @@ def check_body(description: RobotDescription) -> _Body:
         if not (_finite(s.noise_std) and s.noise_std >= 0):
             raise ValueError(f"{where}.noise_std: expected a finite number >= 0, got "
                              f"{s.noise_std!r}")
+        for name in ("noise_proportional", "dropout_probability", "outlier_probability"):
+            value = getattr(s, name)
+            if not (_finite(value) and 0 <= value <= 1):
+                raise ValueError(f"{where}.{name}: expected a number in [0, 1], got "
+                                 f"{value!r}")
         if not (isinstance(s.rays, int) and 0 <= s.rays <= MAX_RAYS
                 and ray_count(s) <= MAX_RAYS):
             raise ValueError(f"{where}: at most {MAX_RAYS} rays a cone (rays {s.rays!r}, "
@@ -236,6 +243,7 @@ def check_body(description: RobotDescription) -> _Body:
                         float).reshape(-1, 3),
         ranges=np.array([[s.min_range, s.max_range] for s in sensors], float).reshape(-1, 2),
         noise=np.array([s.noise_std for s in sensors], float),
+        extra=np.array([noise_of(s) != NO_NOISE for s in sensors], bool),
         periods=np.array([1.0 / s.rate for s in sensors], float),
         cones=cones)
 
@@ -360,6 +368,7 @@ _SENSOR_TABLES = {
     "_s_silent_at": ((), np.float64), "_s_next": ((), np.float64), "_s_seq": ((), np.int64),
     "_s_cone": ((), np.int64), "_s_rstart": ((), np.int64), "_s_rcount": ((), np.int64),
     "_s_slot": ((), np.int64),        # the sensor's place in its description
+    "_s_extra": ((), np.bool_),       # range noise beyond noise_std (server/faults.py)
 }
 
 
@@ -385,6 +394,7 @@ class World:
         self.seed = seed
         self.faults = list(faults)
         self.robots_interact = bool(robots_interact)
+        self.reading_faults = ReadingFaults(self.faults, seed)  # faults beyond silent
         self._bounds = np.array(world_map.bounds, dtype=float)
         if not np.isfinite(self._bounds).all():
             raise ValueError("the map's bounds must be finite")
@@ -405,6 +415,7 @@ class World:
         if seed is not None:
             self.seed = seed
         self._rng = np.random.default_rng(self.seed)
+        self.reading_faults.reset(self.seed)
         self._ticks = 0
         self._pending = 0.0  # dt not yet worth a whole tick
         self._n = 0          # robot rows in use
@@ -419,6 +430,7 @@ class World:
         self._noise_rngs: dict[str, np.random.Generator] = {}  # made when first needed
         self._n_noisy = 0          # robots with kinematic noise
         self._n_noisy_sensors = 0  # sensors with range noise
+        self._n_extra_noise = 0    # sensors with range noise beyond noise_std
         self._next_due = None      # when the next sensor falls due (None: to be found)
         self._r_max = 0.0
         self._cones = _Cones()
@@ -593,7 +605,7 @@ class World:
         rows are written beyond the live ones until the last step makes them live."""
         row, first, k = self._n, self._ns, len(description.sensors)
         counters = (self._n, self._ns, self._next_serial, self._n_noisy, self._r_max,
-                    self._n_noisy_sensors, self._next_due)
+                    self._n_noisy_sensors, self._next_due, self._n_extra_noise)
         cell = kernels.robot_cell(pose.x, pose.y, self._rgrid)
         mark = self._cones.mark(body.cones)
         undo = [lambda: self._cones.restore(mark)]
@@ -667,6 +679,7 @@ class World:
         self._s_min[first:end] = body.ranges[:, 0]
         self._s_max[first:end] = body.ranges[:, 1]
         self._s_noise[first:end] = body.noise
+        self._s_extra[first:end] = body.extra
         self._s_period[first:end] = body.periods
         self._s_next[first:end] = now + self.tick_dt  # a new sensor reads on the next tick
         self._s_seq[first:end] = 0
@@ -702,6 +715,7 @@ class World:
         self._next_serial += 1
         self._n_noisy += body.noisy
         self._n_noisy_sensors += int((body.noise > 0).sum())
+        self._n_extra_noise += int(body.extra.sum())
         self._next_due = None
         self._r_max = max(self._r_max, body.radius)
         self._rclear[near] = np.minimum(self._rclear[near], gaps)
@@ -716,12 +730,18 @@ class World:
                               (self._r_sensors, row), (self._s_desc, first)):
             del table[length:]
         (self._n, self._ns, self._next_serial, self._n_noisy, self._r_max,
-         self._n_noisy_sensors, self._next_due) = counters
+         self._n_noisy_sensors, self._next_due, self._n_extra_noise) = counters
+
+    def set_faults(self, robot_id: str, faults: list[Fault]) -> None:
+        """Replace a robot's run-time faults (``P/robots/<id>/faults``); [] clears them."""
+        self._row(robot_id)
+        self.reading_faults.set(robot_id, faults)
 
     def remove(self, robot_id: str) -> None:
         """Delete a body. The last robot row moves into its row (and the last sensor rows
         into its sensors' rows): O(1) whatever the robot count."""
         row = self._row(robot_id)
+        self.reading_faults.forget(robot_id)
         for s in sorted(self._r_sensors[row], reverse=True):
             self._remove_sensor(s)
         last = self._n - 1
@@ -759,6 +779,7 @@ class World:
     def _remove_sensor(self, s: int) -> None:
         last = self._ns - 1
         self._n_noisy_sensors -= bool(self._s_noise[s] > 0)
+        self._n_extra_noise -= bool(self._s_extra[s])
         self._next_due = None
         self._cones.release([int(self._s_cone[s])])
         if s != last:
@@ -976,9 +997,36 @@ class World:
                 values[i] += rng.normal(0.0, self._s_noise[s])
         if advance:
             self._next_due = None  # the schedule moves on
-        return Readings(*kernels.finish_readings(
+        readings = Readings(*kernels.finish_readings(
             values, sensor_ids, self._s_robot, self._s_slot, self._s_min, self._s_max,
             self._s_seq, self._s_next, self._s_period, self._s_silent_at, now, _EPS, advance))
+        if advance and (self._n_extra_noise or self.reading_faults.active) and len(readings):
+            readings = self._corrupt(readings, now)  # server/faults.py: faults, range noise
+        return readings
+
+    def _corrupt(self, readings: Readings, now: float) -> Readings:
+        """The readings of faulty or noisier sensors through ``ReadingFaults``; those it
+        loses (dropout, a run-time silent) are left out, as a silent sensor's are."""
+        faults = self.reading_faults
+        pick = self._s_extra[readings.sensor].copy()
+        if faults.every_robot:
+            pick[:] = True
+        elif faults.active:
+            rows = [self._index[r] for r in faults.robots() if r in self._index]
+            if rows:
+                pick |= np.isin(readings.robot, rows)
+        chosen = np.flatnonzero(pick)
+        if not len(chosen):
+            return readings
+        values = readings.range.copy()
+        keep = np.ones(len(values), np.bool_)
+        for i in chosen.tolist():
+            row, s = int(readings.robot[i]), int(readings.sensor[i])
+            values[i], keep[i] = faults.apply(self._ids[row], self._s_desc[s],
+                                              now - float(self._spawn_time[row]),
+                                              float(values[i]))
+        return Readings(readings.robot[keep], readings.sensor[keep], readings.slot[keep],
+                        readings.seq[keep], readings.stamp[keep], values[keep])
 
     def _near_first(self) -> float:
         """How far a sonar looks for bodies before looking further: 1 m in a crowd (more
@@ -1048,7 +1096,7 @@ class World:
             s_desc=[id(d) for d in self._s_desc],
             noise_rngs=sorted(self._noise_rngs), counters=(
                 self._n, self._ns, self._ticks, self._pending, self._next_serial,
-                self._n_noisy, self._r_max, self._n_noisy_sensors),
+                self._n_noisy, self._r_max, self._n_noisy_sensors, self._n_extra_noise),
             due=float(self._s_next[:ns].min(initial=math.inf)),
             rng=self._rng.bit_generator.state, cones=self._cones.snapshot())
         return state

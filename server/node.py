@@ -623,9 +623,11 @@ def add_arguments(parser) -> None:
                         "answer, in [0.001, 3600] (default %(default)s)")
     parser.add_argument("--ghost-robots", action="store_true",
                         help="robots neither see nor block each other (as in STDR)")
-    parser.add_argument("--fault", action="append", default=[], metavar="ROBOT:SENSOR:silent@T",
-                        help="the sensor stops answering T simulated seconds after the "
-                        "robot's spawn (ROBOT may be '*'); repeatable")
+    parser.add_argument("--fault", action="append", default=[],
+                        metavar="ROBOT:SENSOR:KIND@T[:ARG]",
+                        help="a sensor fault from T simulated seconds after the robot's spawn "
+                        "(KIND silent, stuck, noisy@T:STD, dropout@T:P; ROBOT may be '*'); "
+                        "repeatable")
     parser.add_argument("--orphan-grace", type=flags.number(0.1, 86400, zero=True, unit="s"),
                         default=5.0, metavar="S", help="wall seconds a body may go without its "
                         "client's liveliness token before it is deleted, 0 or in [0.1, 86400]; "

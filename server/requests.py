@@ -1,8 +1,8 @@
-"""The server's queryables: map, status, descriptions, reset, spawn, delete and move.
+"""The server's queryables: map, status, descriptions, reset, spawn, delete, move, faults.
 
 Read-only queries (map, status, descriptions) are answered when the loop polls. Queries that
 change the world (spawn, delete, move, reset: on the shared keys and on each robot's own
-``P/robots/<id>/spawn|delete|move``) are queued in arrival order and applied between ticks
+``P/robots/<id>/spawn|delete|move``; a robot's sensor faults on ``P/robots/<id>/faults``) are queued in arrival order and applied between ticks
 within the node's budget (``ServerNode.apply_changes``), so that a storm of them never stalls
 the clock. Each handler decodes its request within the decoding limits (common/wire.py),
 asks the node for the change and answers: a reply on the queried key, or an error reply
@@ -24,11 +24,14 @@ from common.errors import WallsimError
 from common.messages import (
     DeleteRequest,
     Error,
+    FaultsRequest,
     MapInfo,
     MoveRequest,
     Pose,
     Region,
     ResetRequest,
+    RobotFaults,
+    SensorFault,
     Spawned,
     SpawnRequest,
     decode,
@@ -36,6 +39,7 @@ from common.messages import (
 )
 from common.wire import echo
 from server.engine import PlacementError
+from server.faults import make_fault
 
 if TYPE_CHECKING:
     from server.node import ServerNode
@@ -135,7 +139,7 @@ class Requests:
             (declare(keys.reset_key(p), 64), self._on_reset, "reset", keys.reset_key(p)),
             *[(declare(keys.any_robot(p, kind), 1024), handler, kind, None)
               for kind, handler in (("spawn", self._on_spawn), ("delete", self._on_delete),
-                                    ("move", self._on_move))],
+                                    ("move", self._on_move), ("faults", self._on_faults))],
         ]
         self._map_reply = encode(MapInfo(world.map.name, tuple(world.map.bounds),
                                          [tuple(s) for s in world.map.segments.tolist()]))
@@ -209,6 +213,35 @@ class Requests:
             robot_key = keys.description_key(self.prefix, robot_id)
             if asked.intersects(zenoh.KeyExpr(robot_key)):
                 query.reply(robot_key, encode(world.description(robot_id)))
+
+    def _on_faults(self, query: zenoh.Query, key: str, kind: str, robot_id: str) -> None:
+        """``P/robots/<id>/faults``: a ``FaultsRequest`` with ``faults`` replaces the robot's
+        run-time faults; an empty payload (or ``faults`` null) only asks. The reply is the
+        faults in force (``RobotFaults``)."""
+        request = self._decode_query(query, kind, FaultsRequest, empty_ok=True)
+        if request is None:
+            return
+        world = self.node.world
+        if robot_id not in world:
+            self._refuse(query, "faults", f"unknown robot id {echo(robot_id)}")
+            return
+        if request.faults is not None:
+            sensors = {sensor.name for sensor in world.description(robot_id).sensors}
+            try:
+                faults = [make_fault(robot_id, f.sensor, f.kind, f.at, f.arg, source=key)
+                          for f in request.faults]
+                for fault in faults:
+                    if fault.sensor not in sensors:
+                        raise WallsimError(key, f"{robot_id} has no sensor "
+                                           f"{echo(fault.sensor)}")
+            except WallsimError as exc:
+                self._refuse(query, "faults", str(exc))
+                return
+            world.set_faults(robot_id, faults)
+            log.info("faults of %s: %s", robot_id, ", ".join(f.text for f in faults) or "none")
+        faults = [SensorFault(f.sensor, f.kind, f.after, f.arg)
+                  for f in world.reading_faults.of(robot_id)]
+        query.reply(key, encode(RobotFaults(robot_id, faults)))
 
     def _on_reset(self, query: zenoh.Query, key: str, kind: str, _id) -> None:
         request = self._decode_query(query, kind, ResetRequest, empty_ok=True)

@@ -355,7 +355,7 @@ class FakeServer:
     QUERYABLES = (keys.map_key(P), keys.spawn_key(P), keys.delete_key(P), keys.move_key(P),
                   keys.status_key(P), keys.reset_key(P), keys.any_robot(P, "description"),
                   keys.any_robot(P, "spawn"), keys.any_robot(P, "delete"),
-                  keys.any_robot(P, "move"))
+                  keys.any_robot(P, "move"), keys.any_robot(P, "faults"))
 
     def __init__(self, session: zenoh.Session):
         self.session = session
@@ -404,11 +404,12 @@ def test_each_identity_may_do_exactly_its_part(router):
                               keys.description_key(P, "robot1"), keys.any_robot(P, "description")},
                    "robot1": {keys.robot_spawn_key(P, "robot1"), keys.robot_delete_key(P, "robot1"),
                               keys.robot_move_key(P, "robot1"),
-                              keys.description_key(P, "robot1")}}  # is its body still there?
+                              keys.description_key(P, "robot1"),  # is its body still there?
+                              keys.faults_key(P, "robot1")}}  # its own faults only
         asks = [*FakeServer.QUERYABLES, keys.description_key(P, "robot1"), f"{P}/**",
                 f"{P}/robots/*", *[f(P, robot_id) for robot_id in ("robot1", "robot2")
                                    for f in (keys.robot_spawn_key, keys.robot_delete_key,
-                                             keys.robot_move_key)]]
+                                             keys.robot_move_key, keys.faults_key)]]
         for who, may in allowed.items():
             for key in asks:
                 expected = [b"server"] if key in may else []

@@ -52,7 +52,7 @@ def image_map(path: Path, spec: ImageMapSpec, limits: MapLimits,
     walls = number_walls(lattice, blob) if len(blob) else np.zeros(0, dtype=np.intp)
     blob_walls = int(walls.max()) + 1 if len(walls) else 0
     ids = np.concatenate([walls, np.full(len(edge), blob_walls, dtype=np.intp)])
-    names = tuple(f"wall{i}" for i in range(blob_walls)) + ((EDGE_WALL,) if len(edge) else ())
+    names = _wall_names(path, spec, blob_walls) + ((EDGE_WALL,) if len(edge) else ())
     segments = np.vstack([lattice, edge]) * res + np.array([ox, oy, ox, oy])
     grid = OccupancyGrid(free, (ox, oy), res, open=spec.open)
     spawn = spec.spawn or _default_spawn(path, grid)
@@ -61,6 +61,19 @@ def image_map(path: Path, spec: ImageMapSpec, limits: MapLimits,
         path, name, bounds, segments, spawn, spec.start_region, "image extent", (ids, names),
         grid,
     )
+
+
+def _wall_names(path: Path, spec: ImageMapSpec, walls: int) -> tuple[str, ...]:
+    """The blobs' walls' names: ``wall_names`` (wallsim's own key), one per wall in wall
+    order (the image edge not counted: it is always ``image_edge``), else wall0, wall1, ..."""
+    if spec.wall_names is None:
+        return tuple(f"wall{i}" for i in range(walls))
+    if len(spec.wall_names) != walls:
+        raise WallsimError(path, f"wall_names: expected {walls} names (one per wall), got "
+                           f"{len(spec.wall_names)}")
+    if len(set(spec.wall_names)) != walls or not all(n.strip() for n in spec.wall_names):
+        raise WallsimError(path, "wall_names: expected distinct, non-empty names")
+    return tuple(spec.wall_names)
 
 
 def _check_image_spec(path: Path, spec: ImageMapSpec) -> None:

@@ -57,11 +57,13 @@ class ArcSpec(Struct, forbid_unknown_fields=True):
 
 
 class WallSpec(Struct, forbid_unknown_fields=True):
-    """One wall: exactly one of a closed polygon, an open polyline or an arc."""
+    """One wall: exactly one of a closed polygon, an open polyline or an arc; ``name``
+    optional (default ``wall{i}``), e.g. ``outer``, ``inner``, ``obstacle_box1``."""
 
     polygon: list[Point] | None = None
     polyline: list[Point] | None = None
     arc: ArcSpec | None = None
+    name: str | None = None
 
 
 class VectorMapSpec(Struct, forbid_unknown_fields=True):  # strict: a typo must not vanish
@@ -87,6 +89,7 @@ class ImageMapSpec(Struct):  # map_server ignores unknown keys, so wallsim does 
     open: bool = False  # the image's edge is not a wall for sonars
     simplify: Annotated[float, Meta(ge=0, le=1)] = 1.0  # outline tolerance, pixels (0: off)
     min_speck: Annotated[int, Meta(ge=0)] = 0  # drop occupied blobs of fewer pixels
+    wall_names: list[str] | None = None  # one per wall, in wall order (maps/README.md)
 
 
 # What a field expects, in words, where msgspec would only name the type.

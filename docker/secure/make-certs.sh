@@ -158,7 +158,7 @@ policy() {  # policy SUBJECT RULE...
 # world (sonar, odom, collision, clock), hears cmd_vel and watches the robots' tokens.
 QUERYABLES=("$P/map" "$P/robots/spawn" "$P/robots/delete" "$P/robots/move"
             "$P/server/status" "$P/server/stats" "$P/server/reset" "$P/robots/*/description"
-            "$P/robots/*/spawn" "$P/robots/*/delete" "$P/robots/*/move")
+            "$P/robots/*/spawn" "$P/robots/*/delete" "$P/robots/*/move" "$P/robots/*/faults")
 rule server-declares-queryables ingress declare_queryable "${QUERYABLES[@]}"
 rule server-gets-queries egress query "${QUERYABLES[@]}"
 rule server-replies ingress reply "${QUERYABLES[@]}"
@@ -190,13 +190,14 @@ policy viewer viewer-subscribes viewer-gets-samples viewer-asks viewer-gets-repl
 # Each robot: publishes its own cmd_vel and state, hears its own sonars (each, and its scan
 # P/robots/<id>/sonars), declares its own token, asks for its own description (whether its
 # body is still there), and spawns, deletes and moves its own body only, on its own request keys
-# (P/robots/<id>/spawn|delete|move: the server refuses a payload naming another id). The
+# (P/robots/<id>/spawn|delete|move: the server refuses a payload naming another id); it may
+# read and set its own sensor faults (P/robots/<id>/faults), no one else's. The
 # shared P/robots/spawn, delete and move carry the id in the payload, which an access
 # control cannot read: they are denied to robots.
 rule robot-sees-subscribers egress declare_subscriber "$P/**"
 for id in "${ROBOTS[@]}"; do
     OWN=("$P/robots/$id/spawn" "$P/robots/$id/delete" "$P/robots/$id/move"
-         "$P/robots/$id/description")
+         "$P/robots/$id/description" "$P/robots/$id/faults")
     rule "$id-asks" ingress query "${OWN[@]}"
     rule "$id-gets-replies" egress reply "${OWN[@]}"
     rule "$id-publishes" ingress put "$P/robots/$id/cmd_vel" "$P/robots/$id/state"
