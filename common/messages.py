@@ -195,6 +195,9 @@ class ServerStatus(Struct):
     sim_time: float
     realtime_factor: float
     rejected: dict[str, int]
+    # robot id -> the sensor faults in force now (one per faulty sensor: the one that
+    # started last); only robots with one. Absent from older servers.
+    faults: dict[str, list[SensorFault]] = msgspec.field(default_factory=dict)
 
 
 class ServerStats(Struct):

@@ -737,6 +737,21 @@ class World:
         self._row(robot_id)
         self.reading_faults.set(robot_id, faults)
 
+    def faults_in_force(self) -> dict[str, list[Fault]]:
+        """Each robot's sensor faults in force now (``--fault`` and run-time ones; one a
+        sensor, the one that started last), only for robots that have one."""
+        faults = self.reading_faults
+        every, named = faults.named_robots()
+        ids = self._ids[:self._n] if every else [r for r in named if r in self._index]
+        out = {}
+        for robot_id in ids:
+            row = self._index[robot_id]
+            names = [self._s_desc[s].name for s in self._r_sensors[row]]
+            found = faults.in_force(robot_id, names, self.sim_time - float(self._spawn_time[row]))
+            if found:
+                out[robot_id] = found
+        return out
+
     def remove(self, robot_id: str) -> None:
         """Delete a body. The last robot row moves into its row (and the last sensor rows
         into its sensors' rows): O(1) whatever the robot count."""

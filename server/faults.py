@@ -183,6 +183,17 @@ class ReadingFaults:
         return [f for f in self.faults if f.robot in ("*", robot_id)] + \
             self.runtime.get(robot_id, [])
 
+    def in_force(self, robot_id: str, sensors: Iterable[str], age: float) -> list[Fault]:
+        """The fault in force on each of ``sensors`` of a robot ``age`` s after its spawn
+        (at most one a sensor: the one that started last)."""
+        found = (self._active_fault(robot_id, name, age) for name in sensors)
+        return [fault for fault in found if fault is not None]
+
+    def named_robots(self) -> tuple[bool, set[str]]:
+        """(whether a fault names every robot, the ids named), silent faults included."""
+        every = any(f.robot == "*" for f in self.faults)
+        return every, {f.robot for f in self.faults if f.robot != "*"} | set(self.runtime)
+
     def forget(self, robot_id: str) -> None:
         self.runtime.pop(robot_id, None)
         for table in (self._rngs, self._held):

@@ -39,6 +39,7 @@ from common.maps import WorldMap, load_map
 from common.messages import (
     Pose,
     RobotDescription,
+    SensorFault,
     ServerStats,
     ServerStatus,
     SpawnRequest,
@@ -466,8 +467,10 @@ class ServerNode:
             self.ros2 = None
 
     def status(self) -> ServerStatus:
+        faults = {robot_id: [SensorFault(f.sensor, f.kind, f.after, f.arg) for f in found]
+                  for robot_id, found in self.world.faults_in_force().items()}
         return ServerStatus(self.world.map.name, self.world.robot_ids, self.world.sim_time,
-                            self.options.realtime_factor, dict(self.rejected.counts))
+                            self.options.realtime_factor, dict(self.rejected.counts), faults)
 
     def reset_world(self, seed: int | None) -> None:
         self.world.reset(seed)

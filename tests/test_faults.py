@@ -205,3 +205,25 @@ def test_noise_fields_are_bounded_in_descriptions():
     with pytest.raises(msgspec.ValidationError):
         msgspec.convert({"name": "s", "pose": {"x": 0, "y": 0}, "noise_proportional": -0.1},
                         SensorDescription)
+
+
+def test_the_faults_in_force_are_those_started_one_a_sensor():
+    """What the server's status reports (and the viewer marks): per robot, per sensor, the
+    fault that started last, once its time has come; robots without one are left out."""
+    world = World(wall_map(), faults=[parse_fault("*:front:silent@1"),
+                                      parse_fault("r:front:noisy@0.5:0.1"),
+                                      parse_fault("*:back:stuck@0")], cmd_timeout=None)
+    world.reset(1)
+    world.spawn("r", robot(), pose=Pose(0.0, 0.0, 0.0))
+    world.spawn("q", robot(), pose=Pose(0.0, 2.0, 0.0))
+    assert world.faults_in_force() == {}  # "back" is no sensor of theirs; the rest later
+    ranges(world, 0.6)
+    assert [f.kind for f in world.faults_in_force()["r"]] == ["noisy"]
+    assert "q" not in world.faults_in_force()
+    ranges(world, 1.2)
+    assert {rid: [f.kind for f in found] for rid, found in world.faults_in_force().items()} \
+        == {"r": ["silent"], "q": ["silent"]}  # the one that started last
+    world.set_faults("q", [make_fault("q", "front", "dropout", 0.0, 0.5)])
+    assert [f.kind for f in world.faults_in_force()["q"]] == ["silent"]  # @1 started later
+    world.set_faults("q", [make_fault("q", "front", "dropout", 1.1, 0.5)])
+    assert [(f.kind, f.arg) for f in world.faults_in_force()["q"]] == [("dropout", 0.5)]

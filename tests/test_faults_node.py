@@ -36,6 +36,7 @@ def test_faults_are_set_read_and_cleared_at_run_time(tmp_path):
         readings.next(timeout=10)
         kind, data = faults_of(session, "r", FaultsRequest([SensorFault("front", "silent")]))
         assert kind == "ok" and decode(data, RobotFaults).faults[-1].kind == "silent"
+        assert status(session).faults == {"r": [SensorFault("front", "silent", 0.0)]}
         while True:  # readings already on their way may still come; then none
             try:
                 readings.next(timeout=1.5)
@@ -43,6 +44,8 @@ def test_faults_are_set_read_and_cleared_at_run_time(tmp_path):
                 break
         kind, data = faults_of(session, "r", FaultsRequest([]))
         assert kind == "ok" and [f.kind for f in decode(data, RobotFaults).faults] == ["noisy"]
+        # cleared: at most the command line's noisy one (in force from 100 s after the spawn)
+        assert [f.kind for f in status(session).faults.get("r", [])] in ([], ["noisy"])
         readings.next(timeout=10)  # it answers again
         for bad, reason in ((FaultsRequest([SensorFault("front", "loud")]), "unknown fault"),
                             (FaultsRequest([SensorFault("back", "silent")]), "no sensor"),

@@ -580,6 +580,28 @@ def test_frames_say_what_each_robot_last_bumped_into_and_where():
     assert all(r["bump"] is None and r["collisions"] == 0 for r in robots.values())
 
 
+def test_frames_carry_the_faults_in_force_from_the_status_for_those_robots_only():
+    from common.messages import SensorFault
+    scene = _scene_with(3)
+    _feed(scene, 3, 1.0)
+    ids = ["robot0", "robot1", "robot2"]
+    faults = {"robot0": [SensorFault("left", "silent", 30.0)],
+              "robot1": [SensorFault("right", "noisy", 0.0, 0.25),
+                         SensorFault("x" * 500, "silent", 0.0),      # not well formed: left out
+                         SensorFault("left", "stuck", math.inf)],
+              "ghost": [SensorFault("left", "silent")]}              # not listed: ignored
+    scene.apply_status(encode(ServerStatus("d", ids, 2.0, 1.0, {}, faults)), time.monotonic())
+    robots = {r["id"]: r for r in _strict_json(scene.frame_json())["robots"]}
+    assert robots["robot0"]["faults"] == [{"sensor": "left", "kind": "silent", "at": 30.0,
+                                           "arg": None}]
+    assert robots["robot1"]["faults"] == [{"sensor": "right", "kind": "noisy", "at": 0.0,
+                                           "arg": 0.25}]
+    assert "faults" not in robots["robot2"]  # no fault: its frame as before
+    scene.apply_status(encode(ServerStatus("d", ids, 3.0, 1.0, {})), time.monotonic())
+    robots = {r["id"]: r for r in _strict_json(scene.frame_json())["robots"]}
+    assert not any("faults" in r for r in robots.values())  # cleared
+
+
 def test_the_snapshot_colours_bodies_by_mode_as_the_page_does(tmp_path):
     from PIL import Image
 

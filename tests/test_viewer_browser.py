@@ -244,7 +244,7 @@ def test_page_loads_without_console_errors(world, page):
     page.wait_for_function("document.getElementById('info').textContent.includes('r0')")
     info = page.text_content("#info")
     for word in ("position", "heading", "velocity", "sonar left", "sonar right", "behaviour",
-                 "tracked sonar", "zone", "collisions", "last collision"):
+                 "tracked sonar", "zone", "collisions", "last collision", "faults"):
         assert word in info, info
     assert page.is_enabled("#delete")
     # which collisions are drawn: the last 3 simulated s, a wall or a robot (linked if shown)
@@ -258,6 +258,13 @@ def test_page_loads_without_console_errors(world, page):
         return recentBumps(robots, 10.0).map(b => [b.robot.id, b.kind, b.other?.id ?? null]);
     }""")
     assert bumps == [["a", "robot", "b"], ["b", "wall", None]]
+    faulty = page.evaluate("""async () => {
+        const { faultySonars } = await import(new URL('render.js', location.href).href);
+        const robot = {sonars: [{name: 'left'}, {name: 'right'}],
+                       faults: [{sensor: 'right', kind: 'stuck'}, {sensor: 'lidar', kind: 'silent'}]};
+        return faultySonars(robot).map(f => [f.sonar.name, f.fault.kind]);
+    }""")
+    assert faulty == [["right", "stuck"]]  # a fault of a sensor with no cone marks nothing
     frames = page.evaluate("window.wallsim.frames")
     page.wait_for_function("n => window.wallsim.frames > n", arg=frames + 5)
     assert page.console.problems() == []

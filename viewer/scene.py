@@ -47,7 +47,7 @@ class RobotView:
     __slots__ = ("id", "x", "y", "theta", "linear", "angular", "stamp", "radius", "sonars",
                  "readings", "behaviour", "mode", "tracked_sonar", "zone", "collisions", "bump",
                  "listed", "added_at", "description_tries", "described", "dirty", "fragment",
-                 "lasers", "scans")
+                 "lasers", "scans", "faults")
 
     def __init__(self, robot_id: str):
         self.id = robot_id
@@ -62,6 +62,7 @@ class RobotView:
         self.zone: str | None = None
         self.collisions = 0
         self.bump: str = "null"     # the latest collision as JSON: where, when, what it hit
+        self.faults = ""            # its sensor faults in force (from the status), JSON tail
         self.listed = False         # named by the latest status (or spawned by the viewer)
         self.added_at = 0.0         # monotonic time it was listed
         self.description_tries = 0
@@ -137,10 +138,30 @@ def _robot_json(r: RobotView) -> str:
     # ids are valid robot ids ([A-Za-z0-9_.-]): nothing to escape
     return ('{"id":"%s","x":%.4f,"y":%.4f,"theta":%.4f,"linear":%.4f,"angular":%.4f,'
             '"radius":%s,"stamp":%.4f,"behaviour":%s,"mode":%s,"tracked_sonar":%s,'
-            '"zone":%s,"collisions":%d,"bump":%s,"sonars":[%s]%s}'
+            '"zone":%s,"collisions":%d,"bump":%s,"sonars":[%s]%s%s}'
             % (r.id, r.x, r.y, r.theta, r.linear, r.angular, _static(r.radius), r.stamp,
                _text(r.behaviour), _text(r.mode), _text(r.tracked_sonar), _text(r.zone),
-               r.collisions, r.bump, ",".join(sonars), lasers))
+               r.collisions, r.bump, ",".join(sonars), lasers, r.faults))
+
+
+MAX_FAULTS_SHOWN = 64  # a robot's faults in a frame (the server allows 64 run-time ones)
+
+
+def _faults_json(faults) -> str:
+    """A robot's faults in force (SensorFaults from the status) as the frame's tail:
+    ``,"faults":[...]``, or "" for none (the robots without faults keep their frames as
+    before). Entries that are not well formed are left out."""
+    entries = []
+    for fault in faults[:MAX_FAULTS_SHOWN] if isinstance(faults, list) else ():
+        if not (isinstance(fault.sensor, str) and len(fault.sensor) <= 64
+                and isinstance(fault.kind, str) and len(fault.kind) <= 16
+                and _finite(fault.at)
+                and (fault.arg is None or _finite(fault.arg))):
+            continue
+        entries.append('{"sensor":%s,"kind":%s,"at":%s,"arg":%s}' % (
+            json.dumps(fault.sensor), json.dumps(fault.kind), _num(fault.at),
+            "null" if fault.arg is None else _num(fault.arg)))
+    return ',"faults":[%s]' % ",".join(entries) if entries else ""
 
 
 class Scene:
@@ -314,6 +335,9 @@ class Scene:
                 robot = self.robots.get(robot_id) or RobotView(robot_id)
                 if not robot.listed:
                     robot.listed, robot.added_at = True, now
+                faults = _faults_json(status.faults.get(robot_id, []))
+                if faults != robot.faults:
+                    robot.faults, robot.dirty = faults, True
                 wanted[robot_id] = robot
             for robot_id, robot in self.robots.items():  # spawned by us while it travelled
                 if robot_id not in wanted and robot.listed and robot.added_at > sent_at:

@@ -286,10 +286,16 @@ function updateInfo() {
   row(table, 'position', `${fmt(robot.x)}, ${fmt(robot.y)} m`);
   row(table, 'heading', fmt(deg, 0, '°'));
   row(table, 'velocity', `${fmt(robot.linear)} m/s, ${fmt(robot.angular)} rad/s`);
+  const faultOf = new Map((robot.faults || []).map((f) => [f.sensor, f]));
   for (const son of robot.sonars || []) {
     const mark = son.name === robot.tracked_sonar ? ' (tracked)' : '';
-    row(table, `sonar ${son.name}`, `${reading(son)}${mark}`);
+    const fault = faultOf.get(son.name);
+    const faulty = fault ? ` [${fault.kind}${fault.arg != null ? ' ' + fmt(fault.arg, 2) : ''}]` : '';
+    row(table, `sonar ${son.name}`, `${reading(son)}${mark}${faulty}`);
   }
+  row(table, 'faults', robot.faults && robot.faults.length
+    ? robot.faults.map((f) => `${f.sensor} ${f.kind}${f.arg != null ? ' ' + fmt(f.arg, 2) : ''} from ${fmt(f.at, 1, ' s')}`).join('; ')
+    : 'none');
   row(table, 'mode', robot.mode ?? '–');
   row(table, 'behaviour', robot.behaviour ?? '–');
   row(table, 'tracked sonar', robot.tracked_sonar ?? '–');

@@ -31,6 +31,9 @@ const COLOUR = {
 const BUMP_SHOWN = 3.0;
 const BUMP_WALL_RGB = '229, 72, 77';
 const BUMP_ROBOT_RGB = '200, 60, 200';
+// A faulty sensor (the server's faults in force, P/server/status): its whole cone outlined,
+// dashed, and a cross at its mount.
+const FAULT_RGB = '160, 40, 200';
 const CLASSES = ['searching', 'following', 'unknown'];
 
 // Sonar cones: fill colour (r, g, b) of untracked and tracked sonars, and how dark a
@@ -176,6 +179,7 @@ export function render(ctx, view, dpr, state) {
   }
   drawCones(ctx, px, visible, visible.length <= FAINT_CONES_MAX_ROBOTS);
   drawLasers(ctx, px, visible, selected);
+  drawFaults(ctx, px, visible);
   drawBodies(ctx, px, visible, selected);
   drawBumps(ctx, px, visible, scene.sim_time);
 
@@ -337,6 +341,50 @@ function drawCones(ctx, px, robots, faint = true) {
     ctx.strokeStyle = `rgba(${TRACKED_RGB}, 0.95)`;
     ctx.stroke(trackedOutline);
   }
+}
+
+// The sonars of a robot that have a fault in force: [{sonar, fault}] (a laser's fault, or
+// one naming a sensor the robot does not describe, has no cone to mark).
+export function faultySonars(robot) {
+  const out = [];
+  for (const fault of robot.faults || []) {
+    const sonar = (robot.sonars || []).find((s) => s.name === fault.sensor);
+    if (sonar) out.push({ sonar, fault });
+  }
+  return out;
+}
+
+function drawFaults(ctx, px, robots) {
+  let cones = null;
+  let crosses = null;
+  for (const r of robots) {
+    if (!r.faults) continue;
+    const c = Math.cos(r.theta || 0);
+    const sn = Math.sin(r.theta || 0);
+    for (const { sonar } of faultySonars(r)) {
+      const m = sonar.mount || [0, 0, 0];
+      const mx = r.x + c * m[0] - sn * m[1];
+      const my = r.y + sn * m[0] + c * m[1];
+      const dir = (r.theta || 0) + m[2];
+      const half = (sonar.fov || 0.5236) / 2;
+      cones ||= new Path2D();
+      cones.moveTo(mx, my);
+      cones.arc(mx, my, sonar.max_range || 3, dir - half, dir + half);
+      cones.closePath();
+      const k = 4 * px;
+      crosses ||= new Path2D();
+      crosses.moveTo(mx - k, my - k); crosses.lineTo(mx + k, my + k);
+      crosses.moveTo(mx - k, my + k); crosses.lineTo(mx + k, my - k);
+    }
+  }
+  if (!cones) return;
+  ctx.lineWidth = 1.5 * px;
+  ctx.strokeStyle = `rgba(${FAULT_RGB}, 0.9)`;
+  ctx.setLineDash([5 * px, 4 * px]);
+  ctx.stroke(cones);
+  ctx.setLineDash([]);
+  ctx.lineWidth = 2 * px;
+  ctx.stroke(crosses);
 }
 
 // The recent collisions of the robots on screen, each as a ring at the stopped pose (a
