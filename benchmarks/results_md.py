@@ -29,6 +29,7 @@ EXTENDED = ["--params", "robot/params/wall_follower_extended.yaml",
             "--description", "common/descriptions/front_sonar.yaml"]
 EXTENDED_DEFAULT_ROBOT = ["--params", "robot/params/wall_follower_extended.yaml"]
 SMALL_D_STARTS = ["--x-range", "4.8", "5.4", "--y-range", "8.5", "11.5"]
+LASER_ROBOT = "common/descriptions/laser_sectors.yaml"  # item 7: sonars read off a laser
 NOISE = {  # --sensor-noise levels of item 7
     "low": "noise_std=0.02,noise_proportional=0.01,dropout_probability=0.02,"
            "outlier_probability=0.01",
@@ -118,6 +119,10 @@ def _runs() -> list[Run]:
                      plot=False),
                  Run(f"dd_noise_{level}_ext", "maps/dd.yaml",
                      ("--sensor-noise", noise, *EXTENDED), plot=False)]
+    # 7. a laser: the paper's controller on a laser's two sectors instead of its sonars
+    for m in ("d", "dd"):
+        runs.append(Run(f"{m}_laser", f"maps/{m}.yaml", ("--description", LASER_ROBOT),
+                        plot=False))
     return runs
 
 
@@ -514,9 +519,21 @@ def noise_section() -> list[str]:
         commands(*(f"dd_noise_{level}_{w}" for level in NOISE for w in ("paper", "ext"))), "",
         "The extended controller's `filter` takes the median of each sonar's last three "
         "readings (one lost echo or outlier is gone; a tenth of a second of lag).", "",
-        "The laser scanner of the issue's item 7 (`LaserDescription`, `P/robots/<id>/scan/"
-        "<name>`, drawn by the viewer, sectors read as sonars: docs/protocol.md) is not "
-        "measured on this page.", "",
+        "**A laser.** A robot may carry laser scanners (`LaserDescription`: STDR's laser, "
+        "published as a `LaserScan` on `P/robots/<id>/scan/<name>`, and as "
+        "`sensor_msgs/LaserScan` on the ROS 2 face; drawn by the viewer; docs/protocol.md). "
+        "The controller reads a laser through the same percept as the sonars: a laser's "
+        "`sectors` are read as sonars (robot/laser_sectors.py), in process and over Zenoh. "
+        f"`{LASER_ROBOT}` is the shipped robot with a 181-ray, 180-degree laser in place of "
+        "its sonars, whose two sectors are the sonars' cones; the paper's controller, "
+        "unchanged, beside the sonar robot's runs:", "",
+        table(PAIR_HEAD, pair_rows([("`d`", [("paper, sonars", "d"),
+                                             ("paper, laser sectors", "d_laser")]),
+                                    ("`dd`", [("paper, sonars", "dd"),
+                                              ("paper, laser sectors", "dd_laser")])])), "",
+        commands("d_laser", "dd_laser"), "",
+        "The laser's rays are exact where a sonar's cone takes the nearest of its 32 rays, so "
+        "the two robots see nearly, not exactly, the same: the runs are close, not equal.", "",
     ]
 
 
@@ -608,14 +625,18 @@ def goals_section() -> list[str]:
                            f"{pct(b['success_rate'])}" for level, a, b in noise if a and b)
                  or "not run", "**met** (reported)" if all(a and b for _, a, b in noise)
                  else "-"])
+    lasers = [(m, _summary(f"{m}_laser")) for m in ("d", "dd")]
     rows.append(["7", "a laser scanner (LaserScan on `P/robots/<id>/scan/<name>`, drawn by "
-                 "the viewer)", "built on main (server/lasers.py, docs/protocol.md, "
-                 "common/descriptions/laser.yaml); no eval run of a laser robot here",
-                 "built, not measured"])
+                 "the viewer), usable by the controller through the sonars' percept",
+                 "; ".join(f"{m}, paper's controller on a laser's sectors: "
+                           f"{pct(r['success_rate'])}, {r['collisions']} collisions"
+                           for m, r in lasers if r) or "not run",
+                 "**met** (built, reported)" if all(r for _, r in lasers) else "-"])
     rows.append(["done when", "the viewer shows obstacles, robot-robot collisions, the laser "
                  "and faulty sensors", "obstacles (walls), collisions (a ring, magenta for a "
-                 "robot) and lasers are drawn; nothing marks a faulty sensor",
-                 "**not met** (faulty sensors)"])
+                 "robot), lasers and faulty sensors (the cone outlined dashed, the fault named; "
+                 "from `P/server/status`'s `faults`) are drawn (docs/viewer.md)",
+                 "**met**"])
     return [
         "### The issue's goals", "",
         "Each goal of issue 10 with the figure measured for it (the tables below have the "

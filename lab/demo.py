@@ -46,6 +46,7 @@ from common.session import (
 )
 from lab.metrics import Limits, Trajectory, episode_metrics
 from robot.controller import FOLLOW_CHOICES, load_params
+from robot.pilot import sonar_range
 
 DEFAULT_MAP = "maps/dd.yaml"
 
@@ -268,7 +269,7 @@ def _validate(args) -> tuple[Path, WorldMap]:
 def run(args) -> int:
     map_path, world_map = _validate(args)
     description, params = load_description(args.description), load_params(args.params)
-    limits = Limits.for_params(params, min(s.max_range for s in description.sensors))
+    limits = Limits.for_params(params, sonar_range(description))
     listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
     endpoint = listen[0].replace("/0.0.0.0:", "/127.0.0.1:").replace("/[::]:", "/[::1]:")
     log_dir = Path(args.log_dir or tempfile.mkdtemp(prefix="wallsim-demo-"))

@@ -52,6 +52,7 @@ from lab.episodes import (
 )
 from lab.metrics import Limits, Trajectory, episode_metrics, summarize
 from robot.controller import FOLLOW_CHOICES, load_params, with_follow
+from robot.pilot import require_senses, sonar_range
 from server.faults import parse_fault
 
 MAX_EPISODES = 1_000_000
@@ -193,9 +194,7 @@ def _check_region(region, world_map) -> None:
 def run(args) -> int:
     map_path, world_map, region = _validate(args)
     description = with_sensor_noise(load_description(args.description), args.sensor_noise)
-    if not description.sensors:
-        raise WallsimError(args.description, "sensors: the wall follower needs at least one "
-                           "sonar, got none")
+    require_senses(description, args.description)
     params = with_follow(load_params(args.params), args.follow)
     faults = _fault_texts(args.fault)
     specs = [EpisodeSpec(i, args.seed + i, args.duration, region, args.robots)
@@ -210,7 +209,7 @@ def run(args) -> int:
             robots[0].start_fallback, robots[0].start_tries = placement.fallback, placement.tries
     progress.done()
     records = [record for robots in records for record in robots]  # episode, then robot
-    limits = Limits.for_params(params, min(s.max_range for s in description.sensors))
+    limits = Limits.for_params(params, sonar_range(description))
     episodes = [_episode(record, world_map, limits, params.follow) for record in records]
     summary = summarize([metrics for _, metrics in episodes])
     summary["start_fallbacks"] = sum(bool(r.start_fallback) for r in records)

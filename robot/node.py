@@ -27,6 +27,7 @@ from common.session import (
 )
 from robot.controller import FOLLOW_CHOICES, load_params, with_follow
 from robot.fleet import Fleet, FleetOptions
+from robot.pilot import require_senses
 
 log = logging.getLogger("wallsim.robot")
 
@@ -86,9 +87,7 @@ def run(args) -> int:
     setup_logging()
     options = fleet_options(args)
     description = load_description(args.description)
-    if not description.sensors and not any(laser.sectors for laser in description.lasers):
-        raise WallsimError(args.description or "description", "sensors: the wall follower "
-                           "needs at least one sonar (or a laser's sectors), got none")
+    require_senses(description, args.description or "description")
     params = with_follow(load_params(args.params), args.follow)
     stop = stop_on_signals()
     fleet = None

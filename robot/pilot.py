@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+from common.errors import WallsimError
 from common.messages import RobotDescription
 from robot.controller import Command, ControllerParams, ControllerState, WallFollower, sonars_of
 from robot.laser_sectors import sector_periods, sector_sonars
@@ -68,3 +69,18 @@ class Pilot:
         """A new world (a reset or restarted server): forget the readings and the state."""
         self.readings.clear()
         self.controller.reset()
+
+
+def require_senses(description, source) -> None:
+    """The wall follower reads sonars, or a laser's sectors as sonars: a description with
+    neither is refused (``source``: the file or flag to name in the error)."""
+    if not description.sensors and not any(laser.sectors for laser in description.lasers):
+        raise WallsimError(source, "sensors: the wall follower needs at least one sonar "
+                           "(or a laser's sectors), got none")
+
+
+def sonar_range(description) -> float:
+    """The shortest ``max_range`` of what the wall follower reads as sonars (sonars and
+    lasers' sectors): the paper's thresholds are fractions of it."""
+    return min([s.max_range for s in description.sensors]
+               + [laser.max_range for laser in description.lasers if laser.sectors])

@@ -111,6 +111,27 @@ def test_eval_cli_writes_the_contract(tmp_path):
     assert "success rate 100.0%" in run.stdout
 
 
+def test_eval_runs_a_robot_that_reads_its_sonars_off_a_laser(tmp_path):
+    """common/descriptions/laser_sectors.yaml has no sonar: its laser's two sectors are
+    what the paper's controller reads (and the limits follow the laser's range)."""
+    out = tmp_path / "laser.json"
+    run = wallsim_eval("--map", str(DD), "--description",
+                       str(MAPS.parent / "common" / "descriptions" / "laser_sectors.yaml"),
+                       "--episodes", "2", "--duration", "60", "--seed", "4", "--json", str(out),
+                       "--quiet")
+    assert run.returncode == 0, run.stderr
+    episodes = json.loads(out.read_text())["episodes"]
+    assert all(e["found_wall_at"] is not None and e["collisions"] == 0 for e in episodes)
+
+
+def test_a_description_with_nothing_to_read_is_refused_in_one_line(tmp_path):
+    blind = tmp_path / "blind.yaml"
+    blind.write_text("name: blind\nradius: 0.2\nsensors: []\n")
+    run = wallsim_eval("--map", str(DD), "--description", str(blind), "--episodes", "1")
+    assert run.returncode == 2 and run.stderr.count("\n") == 1
+    assert "blind.yaml" in run.stderr and "at least one sonar" in run.stderr
+
+
 @pytest.mark.system
 def test_jobs_do_not_change_the_results(tmp_path):
     one, two = tmp_path / "one.json", tmp_path / "two.json"
