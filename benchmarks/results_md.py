@@ -524,16 +524,20 @@ def noise_section() -> list[str]:
         "`sensor_msgs/LaserScan` on the ROS 2 face; drawn by the viewer; docs/protocol.md). "
         "The controller reads a laser through the same percept as the sonars: a laser's "
         "`sectors` are read as sonars (robot/laser_sectors.py), in process and over Zenoh. "
-        f"`{LASER_ROBOT}` is the shipped robot with a 181-ray, 180-degree laser in place of "
-        "its sonars, whose two sectors are the sonars' cones; the paper's controller, "
-        "unchanged, beside the sonar robot's runs:", "",
+        f"`{LASER_ROBOT}` is the shipped robot with a 181-ray, 180-degree laser on the front "
+        "of its body in place of its sonars, whose two sectors look where the sonars look "
+        "(45 degrees either side, 30-degree cones); the paper's controller, unchanged, beside "
+        "the sonar robot's runs:", "",
         table(PAIR_HEAD, pair_rows([("`d`", [("paper, sonars", "d"),
                                              ("paper, laser sectors", "d_laser")]),
                                     ("`dd`", [("paper, sonars", "dd"),
                                               ("paper, laser sectors", "dd_laser")])])), "",
         commands("d_laser", "dd_laser"), "",
-        "The laser's rays are exact where a sonar's cone takes the nearest of its 32 rays, so "
-        "the two robots see nearly, not exactly, the same: the runs are close, not equal.", "",
+        "The sectors look from the front of the body (0.2 m ahead of the centre), the sonars "
+        "from the rim at 45 degrees, and a sector's rays are 1 degree apart where a sonar "
+        "casts 32 over its cone: the two robots see nearly, not exactly, the same. Mounted at "
+        "the body's centre instead, the laser robot held the d map's wall in 37 % of 30 "
+        "episodes (100 % from the front).", "",
     ]
 
 
