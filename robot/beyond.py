@@ -11,6 +11,9 @@ so the paper's defaults run exactly the paper's layers.
                                    away from the wall side until the way is clear; the
                                    paper's layers then follow the obstacle's side and come
                                    back to the wall behind it
+    meet      (``meet``)           a robot coming head-on (the front range falls faster than
+                                   the robot drives): keep right, the one with the wall on
+                                   its right waits by it
     give_way  (``give_way``)       something close on the right that moves: stop, let it by
     leave     (``follow``: outer / inner)  the wall turns the wrong way: turn away from it,
                                    cross, and search for the other one
@@ -371,11 +374,63 @@ class GiveWay(Beyond):
 STILL, STILL_FOR = 0.02, 1.0  # m, s: a range that moves less in that time is a wall's
 
 
+class Meet(Beyond):
+    """Other robots head-on on the same wall: one follows it on its left, the other on its
+    right, and ``avoid`` alone turns both away from the wall, towards the middle, still in
+    each other's way. A robot coming is told from a wall or an obstacle by the front sonar
+    alone: its range falls faster than the robot's own speed (odometry) can explain, by
+    ``meet_margin`` over the last ``CLOSING_OVER`` s. Within ``meet_distance``, keep right:
+    the robot with the wall on its right stops and waits by its wall, so the other, whose
+    ``avoid`` turns it away from its wall (to its right as well), passes on the outside.
+    The wait ends once the way ahead is clear, or after ``yield_for`` s (then ``avoid``
+    takes what is still there for an obstacle, and it is not waited for again before the
+    way has been clear)."""
+
+    name, switch = "meet", "meet"
+
+    def propose(self, percept: Percept) -> Proposal | None:
+        state, p = percept.state, self.params
+        fronts = [name for name, sonar in percept.sonars.items() if sonar.front]
+        ahead = _nearest_return(percept, fronts)
+        now = percept.time
+        seen = [s for s in state.front_seen if now - s[0] <= CLOSING_OVER]
+        if ahead is not None and math.isfinite(ahead[0]):
+            seen.append((now, ahead[0], state.odometer))
+        else:
+            seen = []
+        state.front_seen = tuple(seen)
+        near = ahead is not None and ahead[0] < p.meet_distance
+        if not near:
+            state.meet_since, state.met = None, False
+            return None
+        if state.met or state.mode is not Mode.FOLLOWING or percept.towards_wall > 0:
+            return None
+        if state.meet_since is None:
+            if not _coming(seen, p.meet_margin):
+                return None
+            state.meet_since = now
+        if now - state.meet_since > p.yield_for:
+            state.meet_since, state.met = None, True
+            return None
+        return Proposal(self.name, Command(0.0, 0.0))
+
+
+CLOSING_OVER = 0.5  # s: the front range's fall is measured over this
+
+
+def _coming(seen, margin: float) -> bool:
+    """The front range fell faster than the robot drove, by ``margin`` m/s."""
+    if len(seen) < 3 or seen[-1][0] - seen[0][0] < CLOSING_OVER / 2:
+        return False
+    (t0, r0, o0), (t1, r1, o1) = seen[0], seen[-1]
+    return (r0 - r1) - (o1 - o0) > margin * (t1 - t0)
+
+
 ALL_LAYERS: tuple[type[Behaviour], ...] = (  # highest priority first
-    Failover, ChooseSide, Leave, Avoid, Guard, GiveWay, Cross, TooClose, Close, Band, Far,
+    Failover, ChooseSide, Leave, Meet, Avoid, Guard, GiveWay, Cross, TooClose, Close, Band, Far,
     Lost, Approach, TooFar, Corner, OutOfRange, FoundWall, Search)
 
 assert [layer for layer in ALL_LAYERS if not issubclass(layer, Beyond)] == list(LAYERS)
 
-__all__ = ["ALL_LAYERS", "Avoid", "Failover", "Leave", "Cross", "ChooseSide", "GiveWay",
+__all__ = ["ALL_LAYERS", "Avoid", "Failover", "Leave", "Cross", "ChooseSide", "GiveWay", "Meet",
            "Approach", "Corner"]

@@ -100,6 +100,9 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     give_way: bool = False        # other robots: stop for one close on the right
     give_way_distance: float = 0.9  # m
     yield_for: float = 5.0        # s at most
+    meet: bool = False            # other robots head-on: the one with the wall on its right waits
+    meet_distance: float = 1.5    # m: a front return nearer than this, closing faster than ...
+    meet_margin: float = 0.15     # m/s: ... the robot's own speed by this, is a robot coming
     # The paper's thresholds, as fractions of the tracked sonar's max range R (R/8, R/4,
     # R/2, 7R/8): the one source of these numbers. ``Thresholds`` holds them in metres, under
     # the paper's names (minLimit, minRange, maxRange, maxLimit).
@@ -195,6 +198,9 @@ class ControllerState:
     wait_still: float = 0.0      # ... since the range last moved, ...
     wait_reading: float = 0.0    # ... the range of what it waits for
     gave_way: bool = False       # ... and waited for this one already
+    front_seen: tuple = ()       # meet: (time, front reading, odometer) of the last ticks
+    meet_since: float | None = None  # meet: waiting since (None: not waiting)
+    met: bool = False            # meet: waited already, not again before the way is clear
     seen_at: float | None = None  # when the tracked reading was last within maxLimit
 
 
@@ -558,6 +564,8 @@ PARAM_RANGES = {
     "corner_window": (0.0, 86400.0, True, "s"),
     "give_way_distance": (0.0, 100.0, True, "m"),
     "yield_for": (0.0, 86400.0, True, "s"),
+    "meet_distance": (0.0, 100.0, True, "m"),
+    "meet_margin": (0.0, 100.0, False, "m/s"),
 }
 
 

@@ -20,6 +20,7 @@ from robot.beyond import (
     Failover,
     GiveWay,
     Leave,
+    Meet,
 )
 from robot.controller import (
     LAYERS,
@@ -78,7 +79,7 @@ def test_the_papers_defaults_run_the_papers_layers_only():
     ({"follow": "outer"}, [Leave, Cross]), ({"follow": "inner"}, [Leave, Cross]),
     ({"follow": "left"}, [ChooseSide]), ({"follow": "right"}, [ChooseSide]),
     ({"corner": True}, [Corner]), ({"approach": True}, [Approach]),
-    ({"give_way": True}, [GiveWay]),
+    ({"give_way": True}, [GiveWay]), ({"meet": True}, [Meet]),
 ])
 def test_each_layer_is_switched_on_by_its_own_parameter(switch, added):
     layers = [type(x) for x in WallFollower([LEFT, RIGHT], on(**switch)).layers]
@@ -93,7 +94,7 @@ def test_the_extended_file_switches_every_layer_on_and_each_can_go_off(tmp_path)
     assert Leave in [type(x) for x in WallFollower([LEFT], with_follow(EXTENDED, "inner")).layers]
     text = open("robot/params/wall_follower_extended.yaml").read()
     for switch, layer in (("avoid", Avoid), ("check_sensors", Failover), ("corner", Corner),
-                          ("approach", Approach), ("give_way", GiveWay)):
+                          ("approach", Approach), ("give_way", GiveWay), ("meet", Meet)):
         path = tmp_path / f"{switch}.yaml"
         path.write_text(text.replace(f"\n{switch}: true", f"\n{switch}: false"))
         without = [type(x) for x in WallFollower([LEFT, RIGHT], load_params(path)).layers]
@@ -400,3 +401,75 @@ def test_give_way_stops_for_a_robot_the_engine_shows_on_the_right(interact):
     else:
         assert all(behaviour != "give_way" for behaviour, _ in commands)
         assert commands[-1][1] > 0  # searching: it drives on
+
+
+# --------------------------------------------------------------------------- meet
+
+def _closing(wf: WallFollower, tracked: str, start: float, fall: float, steps: int = 8):
+    """Following at 1.0 m; the front range falls by ``fall`` m a tick from 1.4 m."""
+    other = "right" if tracked == "left" else "left"
+    command = None
+    for i in range(steps):
+        command = wf.step(start + i * DT, {tracked: 1.0, other: INF,
+                                           "front": 1.4 - fall * i})
+    return command
+
+
+def test_meet_waits_by_a_wall_on_the_right_for_a_robot_coming_head_on():
+    wf = following("right", on(meet=True, avoid=True))
+    run(wf, {"right": 1.0, "left": INF, "front": INF}, 0.1, steps=10)  # band: 0.4 m/s
+    # the front range falls 0.08 m a tick (0.8 m/s) at 0.4 m/s: something comes
+    assert _closing(wf, "right", 1.1, 0.08) == Command(0.0, 0.0)
+    assert wf.state.behaviour == "meet"
+    # the way clears: on again; a robot that never moves is waited for yield_for at most
+    assert run(wf, {"right": 1.0, "left": INF, "front": INF}, 2.0).linear > 0
+    _closing(wf, "right", 2.1, 0.08)
+    command = run(wf, {"right": 1.0, "left": INF, "front": 0.9}, 3.0,
+                  steps=int(P.yield_for / DT) + 5)
+    assert wf.state.behaviour == "avoid" and command.angular > 0  # an obstacle now
+
+
+def test_meet_leaves_a_wall_or_a_robot_on_the_left_to_avoid():
+    still = following("right", on(meet=True, avoid=True))
+    run(still, {"right": 1.0, "left": INF, "front": INF}, 0.1, steps=10)
+    _closing(still, "right", 1.1, 0.04, steps=12)  # 0.4 m/s at 0.4 m/s: a wall, not a robot
+    assert still.state.behaviour == "avoid"
+    left = following("left", on(meet=True, avoid=True))
+    run(left, {"left": 1.0, "right": INF, "front": INF}, 0.1, steps=10)
+    command = _closing(left, "left", 1.1, 0.08)  # the wall on its left: it turns right
+    assert left.state.behaviour == "avoid" and command.angular < 0
+
+
+def _head_on(params: ControllerParams, gap: float = 4.0, until: float = 30.0):
+    """Two robots with front sonars on the same wall (y = -9), head-on: "east" has it on
+    its right, "west" on its left. Robot-robot collisions, and the final x of each."""
+    from common.messages import Pose
+    from robot.pilot import Pilot
+    from server.engine import World
+
+    description = load_description("common/descriptions/front_sonar.yaml")
+    world = World(_open_box(), cmd_timeout=None)
+    world.spawn("east", description, pose=Pose(-gap / 2, -8.2, 0.0))
+    world.spawn("west", description, pose=Pose(gap / 2, -8.2, math.pi))
+    pilots = {name: Pilot(description, params) for name in ("east", "west")}
+    hits = 0
+    while world.sim_time < until:
+        result = world.step_to_next_reading()
+        hits += sum(event.hit != "wall" for event in result.collisions)
+        readings = result.readings
+        for name, pilot in pilots.items():
+            mine = readings.robot == world.row(name)
+            names = [world.sensor_name(s) for s in readings.sensor[mine].tolist()]
+            command = pilot.step(world.sim_time, zip(names, readings.stamp[mine].tolist(),
+                                                     readings.range[mine].tolist()))
+            world.command(name, command.linear, command.angular)
+    poses = world.poses()
+    return hits, float(poses[world.row("east")][0]), float(poses[world.row("west")][0])
+
+
+@pytest.mark.parametrize("gap", [3.0, 6.0])
+def test_two_robots_head_on_on_one_wall_pass_with_meet_and_bump_without(gap):
+    hits, east, west = _head_on(EXTENDED, gap)
+    assert hits == 0 and east > gap and west < -gap  # passed each other, went on
+    hits, _, _ = _head_on(msgspec.structs.replace(EXTENDED, meet=False), gap)
+    assert hits > 0

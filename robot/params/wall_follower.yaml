@@ -34,3 +34,6 @@ approach: false           # drive to a wall seen at range instead of turning on 
 give_way: false           # other robots: stop for one close on the right (priority to the right)
 give_way_distance: 0.9    # m
 yield_for: 5.0            # s at most
+meet: false               # other robots head-on: keep right, the one with the wall on its right waits
+meet_distance: 1.5        # m: a front return nearer than this, closing faster than ...
+meet_margin: 0.15         # m/s: ... the robot's own speed by this, is a robot coming

@@ -35,3 +35,6 @@ approach: true            # drive to a wall seen at range
 give_way: true            # other robots: stop for one close on the right
 give_way_distance: 0.9
 yield_for: 5.0
+meet: true                # other robots head-on: keep right, the one with the wall on its right waits
+meet_distance: 1.5
+meet_margin: 0.15
