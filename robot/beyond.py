@@ -384,7 +384,8 @@ class Meet(Beyond):
     ``avoid`` turns it away from its wall (to its right as well), passes on the outside.
     The wait ends once the way ahead is clear, or after ``yield_for`` s (then ``avoid``
     takes what is still there for an obstacle, and it is not waited for again before the
-    way has been clear)."""
+    way has been clear). Waiting until a still range shows a wall (as give_way does) ends
+    it too early: the other robot stops too while it turns away."""
 
     name, switch = "meet", "meet"
 
@@ -395,7 +396,7 @@ class Meet(Beyond):
         now = percept.time
         seen = [s for s in state.front_seen if now - s[0] <= CLOSING_OVER]
         if ahead is not None and math.isfinite(ahead[0]):
-            seen.append((now, ahead[0], state.odometer))
+            seen.append((now, ahead[0], state.odometer, state.heading))
         else:
             seen = []
         state.front_seen = tuple(seen)
@@ -410,7 +411,7 @@ class Meet(Beyond):
                 return None
             state.meet_since = now
         if now - state.meet_since > p.yield_for:
-            state.meet_since, state.met = None, True
+            state.meet_since, state.met = None, True  # waited enough: go on
             return None
         return Proposal(self.name, Command(0.0, 0.0))
 
@@ -419,11 +420,15 @@ CLOSING_OVER = 0.5  # s: the front range's fall is measured over this
 
 
 def _coming(seen, margin: float) -> bool:
-    """The front range fell faster than the robot drove, by ``margin`` m/s."""
+    """The front range fell faster than the robot drove, by ``margin`` m/s, while it drove
+    on nearly straight (a turn sweeps the front sonar along a wall, which can look alike)."""
     if len(seen) < 3 or seen[-1][0] - seen[0][0] < CLOSING_OVER / 2:
         return False
-    (t0, r0, o0), (t1, r1, o1) = seen[0], seen[-1]
-    return (r0 - r1) - (o1 - o0) > margin * (t1 - t0)
+    (t0, r0, o0, h0), (t1, r1, o1, h1) = seen[0], seen[-1]
+    return abs(h1 - h0) < STRAIGHT and (r0 - r1) - (o1 - o0) > margin * (t1 - t0)
+
+
+STRAIGHT = 0.15  # rad turned at most over the window
 
 
 ALL_LAYERS: tuple[type[Behaviour], ...] = (  # highest priority first

@@ -421,12 +421,17 @@ def test_meet_waits_by_a_wall_on_the_right_for_a_robot_coming_head_on():
     # the front range falls 0.08 m a tick (0.8 m/s) at 0.4 m/s: something comes
     assert _closing(wf, "right", 1.1, 0.08) == Command(0.0, 0.0)
     assert wf.state.behaviour == "meet"
-    # the way clears: on again; a robot that never moves is waited for yield_for at most
+    # the way clears: on again
     assert run(wf, {"right": 1.0, "left": INF, "front": INF}, 2.0).linear > 0
-    _closing(wf, "right", 2.1, 0.08)
-    command = run(wf, {"right": 1.0, "left": INF, "front": 0.9}, 3.0,
-                  steps=int(P.yield_for / DT) + 5)
-    assert wf.state.behaviour == "avoid" and command.angular > 0  # an obstacle now
+    # what is still there is waited for yield_for at most, then it is avoid's
+    wf = following("right", on(meet=True, avoid=True))
+    run(wf, {"right": 1.0, "left": INF, "front": INF}, 0.1, steps=10)
+    _closing(wf, "right", 1.1, 0.08)
+    ticks = int(P.yield_for / DT)
+    behaviours = [(wf.step(2.0 + i * DT, {"right": 1.0, "left": INF,
+                                          "front": 0.9 + 0.05 * (i % 2)}),
+                   wf.state.behaviour)[1] for i in range(ticks + 5)]
+    assert behaviours[ticks - 10] == "meet" and behaviours[-1] == "avoid"
 
 
 def test_meet_leaves_a_wall_or_a_robot_on_the_left_to_avoid():
