@@ -323,7 +323,10 @@ class Corner(Beyond):
     """Out of range, and the wall was near lately (``_near_lately``): it turned away (a
     corner, or a wall too small to be seen while going round it). Swing round on a circle
     of ``corner_linear / corner_angular_tight`` metres, tight enough to bring the sonar back
-    to a 1 m wall; once the wall has not been near for the window, the paper's wide (f)."""
+    to a 1 m wall; once the wall has not been near for the window, the paper's wide (f).
+    Lost from too close (less than ``corner_clear`` s ago: it turned away on the spot from
+    something at its side, often another robot, and now sees nothing), drive straight on
+    first: a swing at once would come back into what is beside it, out of the sonars' view."""
 
     name, switch = "corner", "corner"
 
@@ -331,8 +334,11 @@ class Corner(Beyond):
         p = self.params
         if percept.tracked_zone is not Zone.OUT_OF_RANGE:
             return None
-        if not _near_lately(percept.state, percept.time, p):
+        state = percept.state
+        if not _near_lately(state, percept.time, p):
             return None
+        if state.too_close_at is not None and percept.time - state.too_close_at < p.corner_clear:
+            return Proposal(self.name, Command(p.corner_linear, 0.0))  # clear of it first
         return Proposal(self.name, Command(p.corner_linear,
                                            p.corner_angular_tight * percept.towards_wall))
 

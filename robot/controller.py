@@ -96,6 +96,7 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     corner_linear: float = 0.4    # m/s, and ...
     corner_angular_tight: float = 0.5  # rad/s: the corner layer's swing (a 0.8 m circle)
     corner_window: float = 12.0   # s after the wall was last within maxLimit
+    corner_clear: float = 0.0     # s: no swing this soon after the wall was too close (0: off)
     approach: bool = False        # drive to a wall seen far off instead of turning on the spot
     give_way: bool = False        # other robots: stop for one close on the right
     give_way_distance: float = 0.9  # m
@@ -202,6 +203,7 @@ class ControllerState:
     meet_since: float | None = None  # meet: waiting since (None: not waiting)
     met: bool = False            # meet: waited already, not again before the way is clear
     seen_at: float | None = None  # when the tracked reading was last within maxLimit
+    too_close_at: float | None = None  # ... and when it was last too close
 
 
 def zone_of(state: ControllerState, readings: Mapping[str, float | None],
@@ -531,6 +533,8 @@ class WallFollower:
             state.turned += state.angular * percept.dt * sonar.side
             if zone in (Zone.TOO_CLOSE, Zone.CLOSE, Zone.BAND, Zone.FAR):
                 state.seen_at = percept.time
+            if zone is Zone.TOO_CLOSE:
+                state.too_close_at = percept.time
 
 
 RENAMED = ("min_limit", "min_range", "max_range", "max_limit")  # before: fractions of R
@@ -562,6 +566,7 @@ PARAM_RANGES = {
     "corner_linear": (0.0, 100.0, True, "m/s"),
     "corner_angular_tight": (0.0, 100.0, True, "rad/s"),
     "corner_window": (0.0, 86400.0, True, "s"),
+    "corner_clear": (0.0, 86400.0, False, "s"),
     "give_way_distance": (0.0, 100.0, True, "m"),
     "yield_for": (0.0, 86400.0, True, "s"),
     "meet_distance": (0.0, 100.0, True, "m"),

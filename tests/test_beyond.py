@@ -281,6 +281,19 @@ def test_corner_swings_tight_after_the_wall_was_near_then_the_paper_again():
     assert wf.state.behaviour in ("out_of_range", "lost")
 
 
+def test_corner_goes_straight_on_first_when_lost_from_too_close():
+    """Lost from too close (it turned away on the spot from something beside it, often
+    another robot), ``corner_clear`` s straight on before the swing comes back to it."""
+    for clear, first in ((0.0, 0.5), (1.0, 0.0)):
+        wf = following("left", on(corner=True, corner_clear=clear))
+        run(wf, {"left": 0.3 - 1e-3, "right": INF, "front": INF}, 0.1, steps=3)  # too close
+        assert wf.state.behaviour == "too_close"
+        command = run(wf, {"left": INF, "right": INF, "front": INF}, 0.4)
+        assert wf.state.behaviour == "corner" and command.angular == first
+        command = run(wf, {"left": INF, "right": INF, "front": INF}, 0.5, steps=12)
+        assert command == Command(P.corner_linear, P.corner_angular_tight)  # then the swing
+
+
 def test_approach_drives_to_a_wall_seen_at_range():
     params = on(approach=True)
     wf = WallFollower([LEFT, RIGHT], params)

@@ -30,6 +30,7 @@ corner: false             # a tight swing round the corners of a small wall
 corner_linear: 0.4        # m/s, with ...
 corner_angular_tight: 0.5 # rad/s: the corner swing (a 0.8 m circle)
 corner_window: 12.0       # s: the corner swing, until this long after the wall was seen
+corner_clear: 0.0         # s: no swing this soon after the wall was too close (0: off)
 approach: false           # drive to a wall seen at range instead of turning on the spot
 give_way: false           # other robots: stop for one close on the right (priority to the right)
 give_way_distance: 0.9    # m

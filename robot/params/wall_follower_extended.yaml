@@ -31,6 +31,7 @@ corner: true              # a tight swing round the corners of a small wall
 corner_linear: 0.4
 corner_angular_tight: 0.5
 corner_window: 12.0
+corner_clear: 1.0         # s: lost from too close (a robot beside it), straight on before the swing
 approach: true            # drive to a wall seen at range
 give_way: true            # other robots: stop for one close on the right
 give_way_distance: 0.9
