@@ -369,13 +369,27 @@ def robots_section() -> list[str]:
         "--ghost-robots` turns it off, as in STDR): another robot's body is hit by sonar "
         "rays, and touching it is a collision for both, reported on `.../collision` with "
         "`hit` the other robot's id. The collisions above count both kinds. The extended "
-        "controller meets the other robots with what it meets walls and obstacles with: "
-        "`avoid` for what the front sonar sees ahead, `give_way` (stop for something close "
-        "on the right that moves: priority to the right) for a robot coming from the "
-        "side. **Not enough:** the goal (no collision, 95 % of robots successful) is not "
-        "met. Both layers were tuned when the engine's robots still passed through each "
-        "other; which encounters they miss is not analysed yet.", "",
-    ]
+        "controller meets the other robots with `avoid` for what the front sonar sees ahead, "
+        "`give_way` (stop for something close on the right that moves: priority to the "
+        "right) for a robot coming from the side, and two layers made for the encounters "
+        "that bumped once robots blocked each other (before them: 58.0 % of robots "
+        "successful, 142 collisions, every one robot against robot). Head-on on one wall, "
+        "one robot has the wall on its left and the other on its right, and `avoid` turned "
+        "both away from the wall, towards the middle, still in each other's way; then each "
+        "tracked the other as its wall, turned away from it on the spot when too close, "
+        "lost it and swung back into it with `corner`, again and again. `meet` tells a "
+        "robot coming from a wall by the front range alone (it falls faster than the "
+        "robot's own speed while it drives straight) and keeps right: the one with the wall "
+        "on its right waits by it, `yield_for` s at most, while the other turns out and "
+        "passes. `corner_clear` makes the corner swing go straight on for a second when "
+        "the wall was lost from too close, so that it does not swing back into a body "
+        "beside it, out of the sonars' view. **Collisions met, success not:** no robot "
+        "bumps in these 50 episodes, but about 30 % of the robots end up following the "
+        "other wall of the ring for part of the episode after an encounter (pushed off a "
+        "corner of the inner D, or out into the corridor while passing) and leave the "
+        "limits of the wall they followed most. The zero is fragile: `corner_clear` 0.5 "
+        "or 2 s, or `meet_distance` 1.2 or 2 m, each leave 6 to 14 collisions in one to "
+        "three episodes of the 50.", "",    ]
 
 
 def follow_section() -> list[str]:
@@ -620,9 +634,9 @@ def goals_section() -> list[str]:
         "### The issue's goals", "",
         "Each goal of issue 10 with the figure measured for it (the tables below have the "
         "rest), judged by this page's script from the JSON. Item 2 is the one measured "
-        "goal not met: since robots see and block each other (the engine's default, not "
-        "yet when the extended controller was tuned), four robots in the `dd` ring bump "
-        "into each other, and give_way and avoid do not prevent it.", "",
+        "goal not met: four robots in the `dd` ring no longer bump into each other "
+        "(`meet` and `corner_clear`, section 2), but after an encounter about 30 % of them "
+        "follow the other wall for part of the episode.", "",
         table(["item", "goal", "measured", ""], rows), "",
     ]
 
