@@ -30,7 +30,11 @@ corner: false             # a tight swing round the corners of a small wall
 corner_linear: 0.4        # m/s, with ...
 corner_angular_tight: 0.5 # rad/s: the corner swing (a 0.8 m circle)
 corner_window: 12.0       # s: the corner swing, until this long after the wall was seen
+corner_clear: 0.0         # s: no swing this soon after the wall was too close (0: off)
 approach: false           # drive to a wall seen at range instead of turning on the spot
 give_way: false           # other robots: stop for one close on the right (priority to the right)
 give_way_distance: 0.9    # m
 yield_for: 5.0            # s at most
+meet: false               # other robots head-on: keep right, the one with the wall on its right waits
+meet_distance: 1.5        # m: a front return nearer than this, closing faster than ...
+meet_margin: 0.15         # m/s: ... the robot's own speed by this, is a robot coming
