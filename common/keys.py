@@ -129,6 +129,15 @@ def any_robot(prefix: str, leaf: str) -> str:
     return f"{prefix}/robots/*/{leaf}"
 
 
+def fleet_commands_key(prefix: str, fleet: str) -> str:
+    """``P/fleets/<fleet>/commands``: a CommandBatch from one fleet client."""
+    return f"{prefix}/fleets/{fleet}/commands"
+
+
+def any_fleet_commands(prefix: str) -> str:
+    return f"{prefix}/fleets/*/commands"
+
+
 def any_alive(prefix: str) -> str:
     return f"{prefix}/alive/robots/*"
 

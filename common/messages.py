@@ -235,6 +235,22 @@ class Twist(Struct):
     seq: int | None = None
 
 
+class RobotCommand(Struct):
+    """One robot's Twist inside a ``CommandBatch``."""
+
+    id: str
+    linear: float
+    angular: float
+    seq: int | None = None
+
+
+class CommandBatch(Struct):
+    """The commands of many robots in one message (``P/fleets/<fleet>/commands``): what a
+    fleet client answers a tick with, instead of one ``cmd_vel`` put a robot."""
+
+    commands: list[RobotCommand]
+
+
 class Range(Struct):
     """sensor_msgs/Range with REP-117 values: +inf no return, -inf closer than min_range."""
 

@@ -45,6 +45,7 @@ MIB = 1024 * KIB
 # What the server accepts, by key (its last chunk). ``--max-payload`` changes the sizes.
 SERVER_LIMITS: dict[str, Limits] = {
     "cmd_vel": Limits(4 * KIB),
+    "commands": Limits(1 * MIB, max_length=10_000),  # a fleet's batch: up to 10,000 robots
     "spawn": Limits(64 * KIB, max_length=1024),
     "delete": Limits(4 * KIB),
     "move": Limits(4 * KIB),

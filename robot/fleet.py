@@ -28,11 +28,13 @@ from common import keys, wire
 from common.errors import WallsimError
 from common.logs import Rejections
 from common.messages import (
+    CommandBatch,
     DeleteRequest,
     Error,
     LaserScan,
     Range,
     Region,
+    RobotCommand,
     RobotDescription,
     RobotState,
     SonarScan,
@@ -121,6 +123,16 @@ class Fleet:
         self._pending: set[int] = set()     # members with readings not yet acted on
         self.quiet = len(self.members) > 1  # a fleet logs each member's changes at DEBUG
         self.sonars = frozenset(self.periods)  # only these readings are kept
+        # More than EXPRESS_MAX robots answer a tick in one CommandBatch on the fleet's own
+        # key (P/fleets/<fleet>/commands): one put a loop turn instead of one a robot (the
+        # puts were a quarter of a 250-robot fleet's time). Fewer keep per-robot cmd_vel.
+        self.batch: list[RobotCommand] | None = None
+        self._batch_pub = None
+        if len(self.members) > EXPRESS_MAX:
+            self.batch = []
+            self._batch_pub = session.declare_publisher(
+                keys.fleet_commands_key(self.prefix, uuid.uuid4().hex[:16]),
+                congestion_control=zenoh.CongestionControl.BLOCK)
         # lasers whose sectors the controller reads as sonars (opt-in, robot/laser_sectors.py)
         self.lasers = {laser.name: laser for laser in description.lasers if laser.sectors}
 
@@ -287,6 +299,9 @@ class Fleet:
             for index in sorted(self._pending):
                 self._serve(self.members[index])
             self._pending.clear()
+            if self.batch:
+                self._batch_pub.put(encode(CommandBatch(self.batch)))
+                self.batch = []
             now = time.monotonic()
             if now >= next_housekeeping:
                 next_housekeeping = now + HOUSEKEEPING
@@ -414,8 +429,12 @@ class Fleet:
         command = member.pilot.step(stamp, ((name, r.stamp, r.range)
                                             for name, r in snapshot.items()))
         seq = max(r.seq for r in snapshot.values() if r.stamp == stamp)
-        member.cmd.put(encode(Twist(command.linear, command.angular,
-                                    seq if seq >= 0 else None)))
+        seq = seq if seq >= 0 else None
+        if self.batch is not None:
+            self.batch.append(RobotCommand(member.robot_id, command.linear, command.angular,
+                                           seq))
+        else:
+            member.cmd.put(encode(Twist(command.linear, command.angular, seq)))
         state = state_message(member.pilot, stamp)
         if state.behaviour != previous:
             (log.debug if self.quiet else log.info)(
@@ -452,6 +471,9 @@ class Fleet:
             for entity in member.entities:
                 entity.undeclare()
             member.entities = []
+        if self._batch_pub is not None:
+            self._batch_pub.undeclare()
+            self._batch_pub = None
 
 
 def state_message(pilot: Pilot, stamp: float) -> RobotState:

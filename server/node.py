@@ -37,6 +37,7 @@ from common.errors import WallsimError
 from common.logs import RateLimitedLog, Rejections, setup_logging
 from common.maps import WorldMap, load_map
 from common.messages import (
+    CommandBatch,
     Pose,
     RobotDescription,
     SensorFault,
@@ -64,6 +65,7 @@ log = logging.getLogger("wallsim.server")
 
 MAX_CATCH_UP = 0.25  # s of simulated time: further behind than this, the clock re-anchors
 MAX_REQUEST_ID = 64  # characters in SpawnRequest.request_id
+BATCH = "batch"  # the command queue's tag for a fleet's CommandBatch
 LATE_COMMANDS = 2.0  # wall s after a delete during which its robot's commands are dropped quietly
 CHANGE_BUDGET = 0.004  # wall s of world changes per go (at least one change a go)
 CHANGE_STARVATION = 0.1  # wall s: a clock that is behind still makes one change this often
@@ -113,6 +115,9 @@ class ServerNode:
         self._command_limit = self._command_limits.max_bytes
         self._commands = session.declare_subscriber(keys.any_robot(p, "cmd_vel"),
                                                     self._on_command_sample)
+        self._batch_limits = options.limits["commands"]
+        self._batches = session.declare_subscriber(keys.any_fleet_commands(p),
+                                                   self._on_batch_sample)
         self._tokens: set[str] = set()        # ids whose liveliness token is present
         self._spawned_at: dict[str, float] = {}  # wall time of each spawn, for lockstep
         self._deleted_at: dict[str, float] = {}  # wall time of each delete, oldest first
@@ -319,6 +324,16 @@ class ServerNode:
         self._command_queue.put((str(sample.key_expr), payload.to_bytes()
                                  if size <= self._command_limit else size, False))
 
+    def _on_batch_sample(self, sample: zenoh.Sample) -> None:
+        """Zenoh's callback for a fleet's CommandBatch: queued like a command."""
+        if self._command_queue.qsize() >= MAX_QUEUED_COMMANDS:
+            self._overflow += 1
+            return
+        payload = sample.payload
+        size = len(payload)
+        self._command_queue.put((str(sample.key_expr), payload.to_bytes()
+                                 if size <= self._batch_limits.max_bytes else size, BATCH))
+
     def _on_ros_command(self, key: str, payload: bytes) -> None:
         """The ROS 2 face's callback: a CDR geometry_msgs/Twist, queued like wallsim's own."""
         if self._command_queue.qsize() >= MAX_QUEUED_COMMANDS:
@@ -327,9 +342,13 @@ class ServerNode:
         self._command_queue.put((key, payload if len(payload) <= self._command_limit
                                  else len(payload), True))
 
-    def _on_command(self, key: str, data: bytes | int, ros: bool = False) -> None:
+    def _on_command(self, key: str, data: bytes | int, ros: bool | str = False) -> None:
         """A Twist for a robot: wallsim's own (MessagePack) or, with ``ros``, a CDR
-        geometry_msgs/Twist from the ROS 2 face (linear.x and angular.z; no lockstep seq)."""
+        geometry_msgs/Twist from the ROS 2 face (linear.x and angular.z; no lockstep seq);
+        or (``ros`` is BATCH) a fleet's CommandBatch."""
+        if ros == BATCH:
+            self._on_batch(key, data)
+            return
         # refusals pass their detail as a function: a flood of them formats nothing
         if isinstance(data, int):
             self.rejected.count("too_large", lambda: f"{echo(key)}: payload of {data} bytes, "
@@ -344,11 +363,32 @@ class ServerNode:
         except (msgspec.DecodeError, ros2.Ros2WireError) as exc:
             self.rejected.count("malformed", lambda exc=exc: f"{echo(key)}: {exc}")
             return
+        robot_id = ros2.robot_id_of(key) if ros else keys.robot_id_of(key, self.prefix)
+        self._apply_twist(key, robot_id, twist, ros)
+
+    def _on_batch(self, key: str, data: bytes | int) -> None:
+        """A fleet's CommandBatch: each command as if it came on its robot's cmd_vel."""
+        if isinstance(data, int):
+            self.rejected.count("too_large", lambda: f"{echo(key)}: payload of {data} bytes, "
+                                f"more than {self._batch_limits.max_bytes}")
+            return
+        try:
+            batch = wire.decode(data, CommandBatch, self._batch_limits)
+        except wire.PayloadRefused as exc:
+            self.rejected.count(exc.reason, lambda exc=exc: f"{echo(key)}: {exc}")
+            return
+        except msgspec.DecodeError as exc:
+            self.rejected.count("malformed", lambda exc=exc: f"{echo(key)}: {exc}")
+            return
+        for command in batch.commands:
+            self._apply_twist(f"{key} ({command.id[:64]})", command.id,
+                              Twist(command.linear, command.angular, command.seq), False)
+
+    def _apply_twist(self, key: str, robot_id: str | None, twist: Twist, ros: bool) -> None:
         if not is_finite(twist.linear, twist.angular):
             self.rejected.count("non_finite", lambda: f"{echo(key)}: {twist.linear}, "
                                 f"{twist.angular}")
             return
-        robot_id = ros2.robot_id_of(key) if ros else keys.robot_id_of(key, self.prefix)
         if robot_id not in self.world:
             if time.monotonic() - self._deleted_at.get(robot_id, -math.inf) > LATE_COMMANDS:
                 self.rejected.count("unknown_robot", lambda: echo(key))

@@ -51,6 +51,38 @@ def test_a_fleet_is_n_robots_each_with_its_body_keys_and_token(tmp_path):
             bumps.close()
 
 
+def test_a_big_fleet_answers_each_turn_in_one_command_batch(tmp_path):
+    """More than 8 robots: the commands go out as CommandBatch messages on the fleet's own
+    key, not one cmd_vel a robot, and they still drive every robot to its wall."""
+    from common.messages import CommandBatch, decode
+
+    with running_server(tmp_path, "dd.yaml", "--ghost-robots",
+                        realtime_factor=4.0) as (endpoint, _, session):
+        states = Inbox(session, keys.any_robot(P, "state"), RobotState)
+        batches = Inbox(session, keys.any_fleet_commands(P), CommandBatch)
+        singles = Inbox(session, keys.any_robot(P, "cmd_vel"), None)
+        fleet = wallsim("robot", "--count", "12", "--id-prefix", "b", "-e", endpoint,
+                        "--seed", "5", log=tmp_path / "fleet.log")
+        ids = {f"b{i}" for i in range(12)}
+        try:
+            following: set[str] = set()
+            deadline = time.monotonic() + 90
+            while following != ids:
+                left = deadline - time.monotonic()
+                assert left > 0, f"only {sorted(following)} found a wall"
+                key, state = states.next(timeout=left)
+                if state.mode == "following":
+                    following.add(keys.robot_id_of(key, P))
+            key, batch = batches.next(timeout=10)
+            assert key.startswith(f"{P}/fleets/") and key.endswith("/commands")
+            assert batch.commands and {c.id for c in batch.commands} <= ids
+            assert singles.queue.empty()  # no per-robot cmd_vel while it runs
+        finally:
+            stop_process(fleet)
+            for inbox in (states, batches, singles):
+                inbox.close()
+
+
 def test_a_stopped_fleet_deletes_its_bodies(tmp_path):
     with running_server(tmp_path, "d.yaml") as (endpoint, _, session):
         fleet = wallsim("robot", "--count", "3", "-e", endpoint, log=tmp_path / "fleet.log")

@@ -187,6 +187,8 @@ def build(rng: random.Random) -> Plan:
                           f"{P}/**", keys.cmd_vel_key(P, f"nobody{rng.randrange(10**9)}")])
         reaches = zenoh.KeyExpr(key).intersects(zenoh.KeyExpr(keys.any_robot(P, "cmd_vel")))
         plan.put(key, encode(Twist(0.1, 0.0)), "unknown_robot" if reaches else None)
+        if zenoh.KeyExpr(key).intersects(zenoh.KeyExpr(keys.any_fleet_commands(P))):
+            plan.expected["malformed"] += 1  # P/** reaches the fleets' batches too: no batch
 
     # the shared world-changing keys, with junk that must not decode (or must be refused)
     kinds = {"spawn": SpawnRequest, "delete": DeleteRequest, "move": MoveRequest,

@@ -26,7 +26,7 @@ EXAMPLE_ENDPOINT = "tcp/127.0.0.1:7447"
 EXAMPLE_ID = "example"
 # Placeholders for the parameters of the key builders in common/keys.py.
 PLACEHOLDERS = {"prefix": "P", "robot_id": "<id>", "sensor": "<sensor>", "leaf": "<leaf>",
-                "laser": "<laser>"}
+                "laser": "<laser>", "fleet": "<fleet>"}
 
 
 def doc_text() -> str:

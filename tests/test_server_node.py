@@ -129,6 +129,41 @@ def test_a_spawn_asked_again_with_its_request_id_gets_the_same_body(server):
     query(session, keys.delete_key(P), DeleteRequest(after.id))
 
 
+def test_a_fleets_command_batch_drives_each_robot_and_bad_ones_are_counted(server):
+    from common.messages import CommandBatch, RobotCommand
+    _, _, session = server
+    for robot_id, y in (("b1", 7.0), ("b2", 8.0)):
+        spawned(session, id=robot_id, pose=Pose(1.0, y, 0.0), static=True)
+    odom = Inbox(session, keys.odom_key(P, "b2"), Odometry)
+    before = status(session).rejected
+    batch_key = keys.fleet_commands_key(P, "f1")
+    try:
+        moving = None
+        while moving is None:  # the batch is the only thing that drives them
+            session.put(batch_key, encode(CommandBatch([RobotCommand("b1", 0.0, 0.5),
+                                                        RobotCommand("b2", 0.2, 0.0, 3),
+                                                        RobotCommand("ghost", 0.1, 0.0),
+                                                        RobotCommand("b1", math.nan, 0.0)])))
+            _, reading = odom.next()
+            if reading.linear > 0:
+                moving = reading
+        assert moving.linear == pytest.approx(0.2) and moving.angular == 0.0
+        session.put(batch_key, b"\xc1junk")
+        session.put(batch_key, encode(CommandBatch([RobotCommand("b1", 0.1, 0.0)] * 10_001)))
+        deadline = time.monotonic() + 10
+        while True:
+            after = status(session).rejected
+            grew = {k: after.get(k, 0) - before.get(k, 0) for k in
+                    ("unknown_robot", "non_finite", "malformed", "too_long")}
+            if all(grew.values()) or time.monotonic() > deadline:
+                break
+        assert all(v >= 1 for v in grew.values()), grew
+    finally:
+        odom.close()
+        for robot_id in ("b1", "b2"):
+            query(session, keys.delete_key(P), DeleteRequest(robot_id))
+
+
 @pytest.mark.parametrize("request_fields, reason", [
     ({"id": "bad/id"}, "invalid robot id"),
     ({"id": "spawn"}, "invalid robot id"),
