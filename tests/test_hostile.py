@@ -309,7 +309,7 @@ def test_no_wire_reason_goes_undocumented():
     text = (ROOT / "docs" / "protocol.md").read_text()
     for reason in ("too_large", "too_deep", "too_long", "internal_error", "busy"):
         assert f"| `{reason}` |" in text, reason
-    assert set(wire.SERVER_LIMITS) == {"cmd_vel", *CHANGES, "map", "status", "stats",
+    assert set(wire.SERVER_LIMITS) == {"cmd_vel", "commands", *CHANGES, "map", "status", "stats",
                                        "description", "faults"}
 
 
