@@ -132,6 +132,15 @@ def output_file(text: str) -> str:
     return text
 
 
+def make_folder(flag: str, path: str) -> None:
+    """Make the folder a flag names (and its parents), or say why not in one line."""
+    try:
+        Path(path).mkdir(parents=True, exist_ok=True)
+    except (OSError, ValueError) as exc:
+        raise WallsimError(flag, f"cannot make the folder: "
+                           f"{getattr(exc, 'strerror', None) or exc}") from None
+
+
 def add_region_arguments(parser) -> None:
     """``--x-range MIN MAX --y-range MIN MAX``: a start region (the paper's X/Y limits)."""
     parser.add_argument("--x-range", nargs=2, type=coordinate, default=None,

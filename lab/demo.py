@@ -256,11 +256,7 @@ def _validate(args) -> tuple[Path, WorldMap]:
         from viewer.node import parse_http
         parse_http(args.http)  # the viewer would refuse it: say so before anything starts
     if args.log_dir is not None:
-        try:
-            Path(args.log_dir).mkdir(parents=True, exist_ok=True)
-        except (OSError, ValueError) as exc:
-            raise WallsimError("--log-dir", f"cannot make the folder: "
-                               f"{getattr(exc, 'strerror', None) or exc}") from None
+        flags.make_folder("--log-dir", args.log_dir)
     path = resolve_map(args.map)
     world_map = load_map(path)  # a bad map fails here, in one line, before any process starts
     return path, world_map

@@ -161,11 +161,7 @@ def _validate(args):
                            f"be in [0, 2^63), got K = {args.seed}")
     region = region_from_args(args)
     if args.log_dir is not None:
-        try:
-            Path(args.log_dir).mkdir(parents=True, exist_ok=True)
-        except (OSError, ValueError) as exc:
-            raise WallsimError("--log-dir", f"cannot make the folder: "
-                               f"{getattr(exc, 'strerror', None) or exc}") from None
+        flags.make_folder("--log-dir", args.log_dir)
     map_path = resolve_map(args.map)
     world_map = load_map(map_path)
     _check_region(region, world_map)

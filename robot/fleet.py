@@ -191,24 +191,20 @@ class Fleet:
         self._wake.set()
 
     def _on_scan(self, member: Member):
-        limit = wire.CLIENT_LIMITS[SonarScan].max_bytes
-
-        def callback(sample: zenoh.Sample) -> None:
-            payload = sample.payload  # an oversized one is passed on by its size only
-            size = len(payload)
-            self._inbox.append(("scan", member, (str(sample.key_expr), payload.to_bytes()
-                                                 if size <= limit else size)))
-            self._wake.set()
-        return zenoh.handlers.Callback(callback, indirect=False)
+        return self._on_stream("scan", member, wire.CLIENT_LIMITS[SonarScan].max_bytes)
 
     def _on_laser(self, member: Member, laser):
-        limit = wire.CLIENT_LIMITS[LaserScan].max_bytes
+        return self._on_stream("laser", member, wire.CLIENT_LIMITS[LaserScan].max_bytes,
+                               laser)
 
+    def _on_stream(self, kind: str, member: Member, limit: int, *extra):
+        """A Zenoh callback that posts each sample of a member's stream to the inbox as
+        (key, bytes, *extra); an oversized one by its size only (never copied)."""
         def callback(sample: zenoh.Sample) -> None:
             payload = sample.payload
             size = len(payload)
-            self._inbox.append(("laser", member, (str(sample.key_expr), payload.to_bytes()
-                                                  if size <= limit else size, laser)))
+            self._inbox.append((kind, member, (str(sample.key_expr), payload.to_bytes()
+                                               if size <= limit else size, *extra)))
             self._wake.set()
         return zenoh.handlers.Callback(callback, indirect=False)
 

@@ -313,34 +313,46 @@ class ServerNode:
 
     # ------------------------------------------------------------------ inputs
     def _on_command_sample(self, sample: zenoh.Sample) -> None:
-        """Zenoh's callback: queue the command for the loop (an oversized one by its size
-        only: it is never copied). Past MAX_QUEUED_COMMANDS, drop it and count it (this
-        thread is the counter's only writer; the loop reads it)."""
-        if self._command_queue.qsize() >= MAX_QUEUED_COMMANDS:
-            self._overflow += 1
-            return
-        payload = sample.payload
-        size = len(payload)
-        self._command_queue.put((str(sample.key_expr), payload.to_bytes()
-                                 if size <= self._command_limit else size, False))
+        """Zenoh's callback for a robot's Twist on its cmd_vel."""
+        self._enqueue(str(sample.key_expr), sample.payload, self._command_limit, False)
 
     def _on_batch_sample(self, sample: zenoh.Sample) -> None:
         """Zenoh's callback for a fleet's CommandBatch: queued like a command."""
-        if self._command_queue.qsize() >= MAX_QUEUED_COMMANDS:
-            self._overflow += 1
-            return
-        payload = sample.payload
-        size = len(payload)
-        self._command_queue.put((str(sample.key_expr), payload.to_bytes()
-                                 if size <= self._batch_limits.max_bytes else size, BATCH))
+        self._enqueue(str(sample.key_expr), sample.payload, self._batch_limits.max_bytes, BATCH)
 
     def _on_ros_command(self, key: str, payload: bytes) -> None:
         """The ROS 2 face's callback: a CDR geometry_msgs/Twist, queued like wallsim's own."""
+        self._enqueue(key, payload, self._command_limit, True)
+
+    def _enqueue(self, key: str, payload, limit: int, tag: bool | str) -> None:
+        """Queue a command input for the loop (``payload``: Zenoh's bytes or bytes; one over
+        ``limit`` by its size only: it is never copied). Past MAX_QUEUED_COMMANDS, drop it
+        and count it (Zenoh's thread is the counter's only writer; the loop reads it)."""
         if self._command_queue.qsize() >= MAX_QUEUED_COMMANDS:
             self._overflow += 1
             return
-        self._command_queue.put((key, payload if len(payload) <= self._command_limit
-                                 else len(payload), True))
+        size = len(payload)
+        if size > limit:
+            self._command_queue.put((key, size, tag))
+        else:
+            self._command_queue.put((key, payload if isinstance(payload, bytes)
+                                     else payload.to_bytes(), tag))
+
+    def _decode_input(self, key: str, data: bytes | int, limit: int, decode_with):
+        """``decode_with(data)``, or None once refused and counted: too large (``data`` is
+        then its size), over a decoding limit (its own reason), or malformed."""
+        # refusals pass their detail as a function: a flood of them formats nothing
+        if isinstance(data, int):
+            self.rejected.count("too_large", lambda: f"{echo(key)}: payload of {data} bytes, "
+                                f"more than {limit}")
+            return None
+        try:
+            return decode_with(data)
+        except wire.PayloadRefused as exc:
+            self.rejected.count(exc.reason, lambda exc=exc: f"{echo(key)}: {exc}")
+        except (msgspec.DecodeError, ros2.Ros2WireError) as exc:
+            self.rejected.count("malformed", lambda exc=exc: f"{echo(key)}: {exc}")
+        return None
 
     def _on_command(self, key: str, data: bytes | int, ros: bool | str = False) -> None:
         """A Twist for a robot: wallsim's own (MessagePack) or, with ``ros``, a CDR
@@ -349,36 +361,21 @@ class ServerNode:
         if ros == BATCH:
             self._on_batch(key, data)
             return
-        # refusals pass their detail as a function: a flood of them formats nothing
-        if isinstance(data, int):
-            self.rejected.count("too_large", lambda: f"{echo(key)}: payload of {data} bytes, "
-                                f"more than {self._command_limit}")
-            return
-        try:
-            twist = (Twist(*decode_command(data)) if ros
-                     else wire.decode(data, Twist, self._command_limits))
-        except wire.PayloadRefused as exc:
-            self.rejected.count(exc.reason, lambda exc=exc: f"{echo(key)}: {exc}")
-            return
-        except (msgspec.DecodeError, ros2.Ros2WireError) as exc:
-            self.rejected.count("malformed", lambda exc=exc: f"{echo(key)}: {exc}")
+        twist = self._decode_input(
+            key, data, self._command_limit,
+            (lambda d: Twist(*decode_command(d))) if ros
+            else (lambda d: wire.decode(d, Twist, self._command_limits)))
+        if twist is None:
             return
         robot_id = ros2.robot_id_of(key) if ros else keys.robot_id_of(key, self.prefix)
         self._apply_twist(key, robot_id, twist, ros)
 
     def _on_batch(self, key: str, data: bytes | int) -> None:
         """A fleet's CommandBatch: each command as if it came on its robot's cmd_vel."""
-        if isinstance(data, int):
-            self.rejected.count("too_large", lambda: f"{echo(key)}: payload of {data} bytes, "
-                                f"more than {self._batch_limits.max_bytes}")
-            return
-        try:
-            batch = wire.decode(data, CommandBatch, self._batch_limits)
-        except wire.PayloadRefused as exc:
-            self.rejected.count(exc.reason, lambda exc=exc: f"{echo(key)}: {exc}")
-            return
-        except msgspec.DecodeError as exc:
-            self.rejected.count("malformed", lambda exc=exc: f"{echo(key)}: {exc}")
+        limits = self._batch_limits
+        batch = self._decode_input(key, data, limits.max_bytes,
+                                   lambda d: wire.decode(d, CommandBatch, limits))
+        if batch is None:
             return
         for command in batch.commands:
             self._apply_twist(f"{key} ({command.id[:64]})", command.id,
