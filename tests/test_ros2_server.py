@@ -7,6 +7,7 @@ drives a robot with Twists it serialises with rosbags, attachment and all.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import queue
@@ -78,23 +79,31 @@ def attachment(seq: int, gid: bytes) -> bytes:
     return struct.pack("<qqB", seq, time.time_ns(), 16) + gid
 
 
-@pytest.fixture
-def ros_server(tmp_path):
+@contextlib.contextmanager
+def ros2_server(tmp_path, *flags: str):
+    """A ``wallsim server --ros2`` on d.yaml with ``flags``: (endpoint, a wallsim client
+    session, a ROS peer session)."""
     endpoint = free_endpoint()
-    child = wallsim("server", "--map", str(MAPS / "d.yaml"), "-l", endpoint,
-                    "--realtime-factor", "2", "--ros2", "--ros-domain-id", "3",
-                    "--spawn", "rosbot@1.0,7.0,0", log=tmp_path / "server.log")
+    child = wallsim("server", "--map", str(MAPS / "d.yaml"), "-l", endpoint, "--ros2", *flags,
+                    log=tmp_path / "server.log")
     session = peer = None
     try:
         session = open_client(endpoint)
         wait_for_server(session)
         peer = ros_peer(endpoint)
-        yield endpoint, session, peer, tmp_path
+        yield endpoint, session, peer
     finally:
         for s in (peer, session):
             if s is not None:
                 s.close()
         stop_process(child)
+
+
+@pytest.fixture
+def ros_server(tmp_path):
+    with ros2_server(tmp_path, "--realtime-factor", "2", "--ros-domain-id", "3",
+                     "--spawn", "rosbot@1.0,7.0,0") as (endpoint, session, peer):
+        yield endpoint, session, peer, tmp_path
 
 
 def test_ros_tools_see_read_and_drive_a_robot(ros_server):
@@ -178,16 +187,9 @@ LASER_SCAN_HASH = "RIHS01_64c191398013af96509d518dac71d5164f9382553fce5c1f8cca5b
 def test_a_laser_is_a_laser_scan_topic_that_rosbags_decodes(tmp_path):
     """common/descriptions/laser.yaml: a 241-ray front laser 0.1 m ahead of the centre; the
     robot at x = 1.0 faces the arena wall (x = 0), so the middle ray returns 0.9 m."""
-    endpoint = free_endpoint()
-    child = wallsim("server", "--map", str(MAPS / "d.yaml"), "-l", endpoint,
-                    "--ros2", "--ros-domain-id", "4", "--description",
-                    str(MAPS.parent / "common" / "descriptions" / "laser.yaml"),
-                    "--spawn", f"lasbot@1.0,7.0,{math.pi}", log=tmp_path / "server.log")
-    session = peer = None
-    try:
-        session = open_client(endpoint)
-        wait_for_server(session)
-        peer = ros_peer(endpoint)
+    description = MAPS.parent / "common" / "descriptions" / "laser.yaml"
+    with ros2_server(tmp_path, "--ros-domain-id", "4", "--description", str(description),
+                     "--spawn", f"lasbot@1.0,7.0,{math.pi}") as (_, _, peer):
         graph = Graph(peer, domain=4)
         graph.until(lambda alive: "/lasbot/scan/front" in {e.topic for e in alive.values()})
         samples: queue.Queue = queue.Queue()
@@ -203,11 +205,6 @@ def test_a_laser_is_a_laser_scan_topic_that_rosbags_decodes(tmp_path):
         assert len(scan.ranges) == 241 and scan.ranges[120] == pytest.approx(0.9, abs=1e-4)
         assert all(math.isinf(r) and r > 0 or 0.1 <= r <= 4.0 for r in scan.ranges)  # REP-117
         data.undeclare()
-    finally:
-        for s in (peer, session):
-            if s is not None:
-                s.close()
-        stop_process(child)
 
 
 def test_a_wallsim_robot_and_the_viewer_work_beside_ros_traffic(ros_server):
