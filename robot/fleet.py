@@ -445,22 +445,28 @@ class Fleet:
 
     def shutdown(self) -> None:
         """Stop every body, delete them (all at once, within ``DELETE_TIMEOUT``), drop the
-        tokens; quick enough for a 2 s exit."""
+        tokens; quick enough for a 2 s exit. A body whose spawn reply had not been read yet
+        (the fleet stopped mid-spawn) is deleted too: it would be an orphan otherwise."""
         attached = [m for m in self.members if m.robot_id is not None and m.cmd is not None]
-        outstanding = threading.Semaphore(0)
         for member in attached:
             try:
                 member.cmd.put(encode(Twist(0.0, 0.0)))
-                self.session.get(keys.robot_delete_key(self.prefix, member.robot_id),
+            except zenoh.ZError as exc:
+                log.warning("%s: could not stop the body: %s", member.robot_id, exc)
+        doomed = [m.robot_id for m in attached] + self._unread_bodies(DELETE_TIMEOUT)
+        outstanding = threading.Semaphore(0)
+        for robot_id in doomed:
+            try:
+                self.session.get(keys.robot_delete_key(self.prefix, robot_id),
                                  zenoh.handlers.Callback(lambda reply: None,
                                                          outstanding.release, indirect=False),
-                                 payload=encode(DeleteRequest(member.robot_id)),
+                                 payload=encode(DeleteRequest(robot_id)),
                                  timeout=DELETE_TIMEOUT)
             except zenoh.ZError as exc:
-                log.warning("%s: could not delete the body: %s", member.robot_id, exc)
+                log.warning("%s: could not delete the body: %s", robot_id, exc)
                 outstanding.release()
         deadline = time.monotonic() + DELETE_TIMEOUT + 0.5
-        for _ in attached:
+        for _ in doomed:
             if not outstanding.acquire(timeout=max(0.0, deadline - time.monotonic())):
                 break
         for member in self.members:
@@ -470,6 +476,30 @@ class Fleet:
         if self._batch_pub is not None:
             self._batch_pub.undeclare()
             self._batch_pub = None
+
+    def _unread_bodies(self, wait: float) -> list[str]:
+        """The ids of bodies made for members not attached yet: the spawn replies already in
+        the inbox, and those of spawn queries still out (waited for, at most ``wait`` s)."""
+        made: list[str] = []
+        deadline = time.monotonic() + wait
+        while True:
+            while self._inbox:
+                kind, member, data = self._inbox.popleft()
+                if member.cmd is not None:
+                    continue  # attached: deleted by its id anyway
+                if kind in ("spawned", "refused", "unanswered"):
+                    member.asking = False
+                if kind == "spawned":
+                    try:
+                        made.append(decode(data, Spawned).id)
+                    except msgspec.DecodeError as exc:
+                        log.warning("a spawn reply could not be read: %s", exc)
+            out = any(m.asking and m.cmd is None for m in self.members)
+            left = deadline - time.monotonic()
+            if not out or left <= 0:
+                return made
+            self._wake.wait(min(0.05, left))
+            self._wake.clear()
 
 
 def state_message(pilot: Pilot, stamp: float) -> RobotState:

@@ -131,6 +131,46 @@ def test_a_spawn_retried_after_a_lost_reply_names_the_same_request(monkeypatch):
         session.close()
 
 
+def test_a_fleet_stopped_mid_spawn_deletes_the_body_it_had_not_heard_of():
+    """CI caught it: SIGTERM after the server made robot2 but before its reply was read left
+    robot2 behind. shutdown waits for the spawn queries still out and deletes what they made."""
+    import threading
+
+    import robot.fleet as fleet_module
+    from common.description import load_description
+    from common.messages import DeleteRequest, Pose, Spawned, decode, encode
+    from common.session import Stopped, make_config
+
+    asked, deleted = threading.Event(), []
+    session = zenoh.open(make_config("peer"))
+    try:
+        def fake_server(query) -> None:  # makes the body, answers a moment later
+            key = str(query.key_expr)
+            asked.set()
+            threading.Timer(0.3, lambda: (query.reply(key, encode(
+                Spawned("robot2", Pose(1.0, 2.0, 0.0)))), query.drop())).start()
+
+        def on_delete(query) -> None:
+            deleted.append(decode(query.payload.to_bytes(), DeleteRequest).id)
+            query.reply(str(query.key_expr), b"")
+
+        spawns = session.declare_queryable(keys.spawn_key(P), fake_server)
+        deletes = session.declare_queryable(keys.robot_delete_key(P, "robot2"), on_delete)
+        fleet = fleet_module.Fleet(session, load_description(), None,
+                                   fleet_module.FleetOptions(spawn_timeout=10.0))
+        stop = threading.Event()
+        threading.Thread(target=lambda: asked.wait(5) and stop.set(), daemon=True).start()
+        with pytest.raises(Stopped):
+            fleet.spawn_all(stop)
+        assert fleet.robot_ids == []  # the reply had not come when it stopped
+        fleet.shutdown()
+        assert deleted == ["robot2"]
+        spawns.undeclare()
+        deletes.undeclare()
+    finally:
+        session.close()
+
+
 @pytest.mark.parametrize("argv, needle", [
     (("--count", "0"), "--count"),
     (("--count", "2", "--id", "solo"), "--id"),
