@@ -7,8 +7,9 @@ paper's wall follower, N robots in all, on this machine. Over a window after a w
 - the reading-to-command latency (``P/server/stats``: from the server publishing a tick's
   readings to it applying the command that names the tick's seq), p50 / p90 / p99;
 - commands lost (ticks whose robot got its next tick before any answer);
-- collisions per robot per simulated hour, beside the same robots and controller stepped
-  in one process for as long (the wire must not add bumps);
+- collisions per robot per simulated hour, beside a replay without the wire: the same
+  bodies made at the same poses and simulated times (from the server's log), the same
+  controller stepped in one process over the same window (the wire must not add bumps);
 - and, first, the floor: the raw Zenoh round trip between two Python processes through the
   same router, idle.
 """
@@ -17,10 +18,12 @@ from __future__ import annotations
 
 import json
 import platform
+import re
 import sys
 import tempfile
 import threading
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +33,7 @@ from common import keys
 from common.description import load_description
 from common.errors import WallsimError
 from common.maps import load_map
-from common.messages import Collision, ServerStats, ServerStatus, decode
+from common.messages import Collision, Pose, ServerStats, ServerStatus, decode
 from common.processes import PROJECT_ROOT, free_endpoint, start_wallsim, stop, stop_all
 from common.session import make_config, open_session, wait_for_status
 from robot.controller import load_params
@@ -148,12 +151,10 @@ def bench(robots: int, fleets: int, seconds: float, warmup: float, map_path: Pat
         wait_for_status(session, timeout=60, alive=lambda: server.poll() is None)
         floor = round_trip(endpoint)
         per = [robots // fleets + (1 if k < robots % fleets else 0) for k in range(fleets)]
-        seeds = []
         for k, count in enumerate(per):
             children.append(start_wallsim(
                 ["robot", "--count", str(count), "--id-prefix", f"f{k}_", "-e", endpoint,
                  "--seed", str(k * 100_000)], open(logs / f"fleet{k}.log", "wb")))
-            seeds += [k * 100_000 + i for i in range(count)]
         deadline = time.monotonic() + 120 + robots / 20
         while True:
             listed = _status(session).robots
@@ -162,14 +163,15 @@ def bench(robots: int, fleets: int, seconds: float, warmup: float, map_path: Pat
             if time.monotonic() > deadline or any(c.poll() is not None for c in children):
                 raise WallsimError(logs, f"only {len(listed)} of {robots} robots came up")
             time.sleep(0.5)  # a status poll while the fleets spawn: nothing to await
-        bumps = []
+        bumps: list[float] = []
         collisions = session.declare_subscriber(
             keys.any_robot(P, "collision"),
             lambda s: bumps.append(decode(s.payload.to_bytes(), Collision).stamp))
         time.sleep(warmup)  # the warm-up of a benchmark's window, not a wait for an event
-        first, bumps_before = _stats(session), len(bumps)
+        first = _stats(session)
         time.sleep(seconds)
-        last, bumps_after = _stats(session), len(bumps)
+        last = _stats(session)
+        time.sleep(0.5)  # the window's last collision events still on their way
         collisions.undeclare()
     finally:
         stop_all(children, timeout=10)
@@ -190,11 +192,16 @@ def bench(robots: int, fleets: int, seconds: float, warmup: float, map_path: Pat
         "late": last.late - first.late,
         "latency_ms": {f"p{int(q * 100)}": _ms(_percentile(last.latency_edges, counts, q))
                        for q in (0.5, 0.9, 0.99)},
-        "collisions_per_robot_hour": (bumps_after - bumps_before) / robots / sim * 3600,
         "logs": str(logs),
     }
-    figures["inproc_collisions_per_robot_hour"] = inproc_collisions(
-        map_path, seeds, warmup, sim)
+    start, end = first.sim_time, last.sim_time
+    over_zenoh = sum(start < stamp <= end for stamp in bumps)
+    replay = replay_collisions(map_path, spawn_schedule(logs / "server.log"), start, end)
+    figures["collisions"] = {"over_zenoh": over_zenoh, "in_process": replay["collisions"],
+                             "robots": robots, "replayed": replay["robots"],
+                             "sim_window_s": end - start}
+    figures["collisions_per_robot_hour"] = over_zenoh / robots / sim * 3600
+    figures["inproc_collisions_per_robot_hour"] = replay["per_robot_hour"]
     figures["goals"] = {
         "realtime_factor": figures["realtime_factor"] >= GOALS["realtime_factor"],
         "latency_p99_ms": (figures["latency_ms"]["p99"] or 0) <= GOALS["latency_p99_ms"],
@@ -217,24 +224,47 @@ def _load() -> str:
         return "?"
 
 
-def inproc_collisions(map_path: Path, seeds: list[int], warmup: float, window: float) -> float:
-    """The same robots (seeds) and controller stepped in one process: collisions per robot
-    per simulated hour over the same window after the same warm-up."""
+# The server's log line for each body it makes (server/node.py spawn_robot).
+SPAWNED = re.compile(r"spawned (\S+) at \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\)"
+                     r"(?:, default pose after \d+ tries)?, sim time (-?[\d.]+) s$")
+
+
+def spawn_schedule(server_log: Path) -> list[tuple[float, str, Pose]]:
+    """Each body the server made, with its pose and the simulated time it was made at."""
+    made = []
+    for line in server_log.read_text(encoding="utf-8", errors="replace").splitlines():
+        found = SPAWNED.search(line)
+        if found:
+            robot_id, x, y, theta, when = found.groups()
+            made.append((float(when), robot_id, Pose(float(x), float(y), float(theta))))
+    return sorted(made, key=lambda entry: entry[0])
+
+
+def replay_collisions(map_path: Path, schedule: list[tuple[float, str, Pose]],
+                      start: float, end: float) -> dict:
+    """The run's robots again, without the wire: each body made at its pose and simulated
+    time (as the server logged them), the same controller stepped in this process and its
+    command applied at once, collisions counted over the same window of simulated time.
+    The robots' ages, the crowd and the window are the run's; only the wire is gone."""
     world = World(load_map(map_path))
     description, params = load_description(), load_params()
-    pilots = {}
-    for i, seed in enumerate(seeds):
-        try:
-            world.spawn(f"r{i}", description, seed=seed)
-        except ValueError:
-            continue  # the floor is full where the server's order placed it elsewhere
-        pilots[f"r{i}"] = Pilot(description, params)
+    pilots: dict[str, Pilot] = {}
+    pending = deque(schedule)
     bumps = 0
-    end = warmup + window
     while world.sim_time < end:
+        while pending and pending[0][0] <= world.sim_time + 1e-9:
+            _, robot_id, pose = pending.popleft()
+            try:
+                world.spawn(robot_id, description, pose=pose)
+            except ValueError:
+                continue  # the floor has moved on here: that pose is taken
+            pilots[robot_id] = Pilot(description, params)
+        if not pilots:  # nothing made yet: on to the first spawn's time
+            world.step(max(world.tick_dt, pending[0][0] - world.sim_time) if pending
+                       else end - world.sim_time)
+            continue
         result = world.step_to_next_reading()
-        if result.sim_time > warmup:
-            bumps += len(result.collisions)
+        bumps += sum(start < event.stamp <= end for event in result.collisions)
         readings = result.readings
         by_robot: dict[int, list] = {}
         for row, s, stamp, value in zip(readings.robot.tolist(), readings.sensor.tolist(),
@@ -248,7 +278,9 @@ def inproc_collisions(map_path: Path, seeds: list[int], warmup: float, window: f
             angular.append(command.angular)
         if rows:
             world.command_rows(np.array(rows), np.array(linear), np.array(angular))
-    return bumps / max(1, len(pilots)) / window * 3600
+    window = max(end - start, 1e-9)
+    return {"collisions": bumps, "robots": len(pilots),
+            "per_robot_hour": bumps / max(1, len(pilots)) / window * 3600}
 
 
 # ---------------------------------------------------------------------- output
@@ -257,6 +289,7 @@ def table(report: dict) -> str:
     floor = report["zenoh_round_trip"]
     lat = report["latency_ms"]
     goals = report["goals"]
+    bumps = report["collisions"]
 
     def met(flag: bool) -> str:
         return "met" if flag else "NOT met"
@@ -275,7 +308,8 @@ def table(report: dict) -> str:
         f"p99 {lat['p99']} ms | p99 <= 20 ms: {met(goals['latency_p99_ms'])} |",
         f"| ticks answered / lost / late | {report['answered']} / {report['commands_lost']} / "
         f"{report['late']} | none lost: {met(goals['commands_lost'])} |",
-        f"| collisions per robot per simulated hour, over Zenoh / in one process | "
+        f"| collisions per robot per simulated hour, over Zenoh / the same starts in one "
+        f"process ({bumps['over_zenoh']} / {bumps['in_process']} events) | "
         f"{report['collisions_per_robot_hour']:.2f} / "
         f"{report['inproc_collisions_per_robot_hour']:.2f} | the wire adds none |",
     ]

@@ -574,7 +574,8 @@ class ServerNode:
             self._untokened[robot_id] = now
         pose = placement.pose
         how = (f", default pose after {placement.tries} tries" if placement.fallback else "")
-        log.info("spawned %s at (%.3f, %.3f, %.3f)%s", robot_id, pose.x, pose.y, pose.theta, how)
+        log.info("spawned %s at (%.3f, %.3f, %.3f)%s, sim time %.3f s", robot_id, pose.x,
+                 pose.y, pose.theta, how, self.world.sim_time)
         return robot_id
 
     def _new_robot_id(self) -> str:
