@@ -44,6 +44,8 @@ P = keys.DEFAULT_PREFIX
 FIELD = PROJECT_ROOT / "maps" / "field.yaml"
 DD = PROJECT_ROOT / "maps" / "dd.yaml"
 GOALS = {"realtime_factor": 0.99, "latency_p99_ms": 20.0, "commands_lost": 0}
+REPLAYS = 4            # in-process replays of the run's spawns: as logged, then jittered
+REPLAY_JITTER = 0.001  # m: each replayed start moved by up to this much
 
 _ECHO = """
 import json, sys, zenoh
@@ -196,16 +198,23 @@ def bench(robots: int, fleets: int, seconds: float, warmup: float, map_path: Pat
     }
     start, end = first.sim_time, last.sim_time
     over_zenoh = sum(start < stamp <= end for stamp in bumps)
-    replay = replay_collisions(map_path, spawn_schedule(logs / "server.log"), start, end)
-    figures["collisions"] = {"over_zenoh": over_zenoh, "in_process": replay["collisions"],
-                             "robots": robots, "replayed": replay["robots"],
-                             "sim_window_s": end - start}
+    schedule = spawn_schedule(logs / "server.log")
+    # the crowd is chaotic: 1 mm at the start is another run; the replays give the spread
+    replays = [replay_collisions(map_path, schedule, start, end, jitter=k and REPLAY_JITTER,
+                                 seed=k) for k in range(REPLAYS)]
+    counts = [r["collisions"] for r in replays]
+    bound = float(np.mean(counts) + 2 * np.std(counts, ddof=1)) if REPLAYS > 1 else counts[0]
+    figures["collisions"] = {"over_zenoh": over_zenoh, "in_process": counts,
+                             "in_process_bound": bound, "robots": robots,
+                             "replayed": replays[0]["robots"],
+                             "sim_window": [start, end]}
     figures["collisions_per_robot_hour"] = over_zenoh / robots / sim * 3600
-    figures["inproc_collisions_per_robot_hour"] = replay["per_robot_hour"]
+    figures["inproc_collisions_per_robot_hour"] = replays[0]["per_robot_hour"]
     figures["goals"] = {
         "realtime_factor": figures["realtime_factor"] >= GOALS["realtime_factor"],
         "latency_p99_ms": (figures["latency_ms"]["p99"] or 0) <= GOALS["latency_p99_ms"],
-        "commands_lost": figures["commands_lost"] <= GOALS["commands_lost"]}
+        "commands_lost": figures["commands_lost"] <= GOALS["commands_lost"],
+        "collisions": over_zenoh <= bound}
     return figures
 
 
@@ -241,11 +250,17 @@ def spawn_schedule(server_log: Path) -> list[tuple[float, str, Pose]]:
 
 
 def replay_collisions(map_path: Path, schedule: list[tuple[float, str, Pose]],
-                      start: float, end: float) -> dict:
+                      start: float, end: float, jitter: float = 0.0, seed: int = 0) -> dict:
     """The run's robots again, without the wire: each body made at its pose and simulated
     time (as the server logged them), the same controller stepped in this process and its
     command applied at once, collisions counted over the same window of simulated time.
-    The robots' ages, the crowd and the window are the run's; only the wire is gone."""
+    The robots' ages, the crowd and the window are the run's; only the wire is gone.
+    ``jitter``: each start moved by up to that much in x and y (seeded), for the spread."""
+    if jitter:
+        rng = np.random.default_rng(seed)
+        schedule = [(when, robot_id, Pose(pose.x + dx, pose.y + dy, pose.theta))
+                    for (when, robot_id, pose), (dx, dy)
+                    in zip(schedule, rng.uniform(-jitter, jitter, (len(schedule), 2)))]
     world = World(load_map(map_path))
     description, params = load_description(), load_params()
     pilots: dict[str, Pilot] = {}
@@ -308,10 +323,13 @@ def table(report: dict) -> str:
         f"p99 {lat['p99']} ms | p99 <= 20 ms: {met(goals['latency_p99_ms'])} |",
         f"| ticks answered / lost / late | {report['answered']} / {report['commands_lost']} / "
         f"{report['late']} | none lost: {met(goals['commands_lost'])} |",
-        f"| collisions per robot per simulated hour, over Zenoh / the same starts in one "
-        f"process ({bumps['over_zenoh']} / {bumps['in_process']} events) | "
-        f"{report['collisions_per_robot_hour']:.2f} / "
-        f"{report['inproc_collisions_per_robot_hour']:.2f} | the wire adds none |",
+        f"| collisions in the window, over Zenoh / the same starts replayed in one process "
+        f"(as logged, then moved by up to {1e3 * REPLAY_JITTER:g} mm) | "
+        f"{bumps['over_zenoh']} / {', '.join(map(str, bumps['in_process']))} "
+        f"({report['collisions_per_robot_hour']:.1f} / "
+        f"{report['inproc_collisions_per_robot_hour']:.1f} per robot-hour) | the wire adds "
+        f"none (at most the replays' mean + 2 sd, {bumps['in_process_bound']:.0f}): "
+        f"{met(goals['collisions'])} |",
     ]
     return "\n".join(rows)
 
