@@ -11,6 +11,9 @@ queue, in arrival order. The clocked loop applies them only in the slack before 
 tick is due, ``CHANGE_BUDGET`` of wall time at a go (at least one change), and while the
 clock is behind only one every ``CHANGE_STARVATION``: a storm of requests delays its own
 replies, not the clock. Flat out and in lockstep, each loop turn has the same budget.
+A new robot's publishers are declared after the changes waiting, in the same slack
+(``declare_streams``): each declaration costs Zenoh time in proportion to the session's
+entities, and a spawn's reply does not wait for them. Its streams start once they are.
 Every input is decoded within the limits of common/wire.py; anything a handler raises is
 counted (``internal_error``), logged once in a while, and the loop goes on.
 """
@@ -101,6 +104,7 @@ class ServerNode:
         self._errors = RateLimitedLog(log)  # internal errors: with their traceback
         self.changes: deque = deque()  # (function, args): world changes waiting their turn
         self._last_change = 0.0
+        self._last_declared = 0.0
         # lockstep must lose nothing (a lost reading stalls a tick); otherwise, the newest wins
         congestion = (zenoh.CongestionControl.BLOCK if options.lockstep
                       else zenoh.CongestionControl.DROP)
@@ -171,15 +175,22 @@ class ServerNode:
                     target = world.sim_time + tick
                 if target < world.sim_time + tick:  # ahead: world changes use the slack
                     wait = (world.sim_time + tick - target) / rtf
-                    if self.changes:
+                    if self.changes:  # replies first, then the new robots' streams
                         self.apply_changes(now + min(wait, CHANGE_BUDGET))
+                    elif self.outputs.has_work():
+                        self.declare_streams(now + min(wait, CHANGE_BUDGET))
                     else:  # idle until the next tick, but a command is applied on arrival
                         self._wait_for_input(min(wait, 0.005))
                     continue
                 if self.changes and now - self._last_change > CHANGE_STARVATION:
                     self.apply_changes(now)  # behind for long: one change, then the tick
-            elif self.changes:  # flat out: a budget per tick
-                self.apply_changes(time.monotonic() + CHANGE_BUDGET)
+                elif self.outputs.has_work() and now - self._last_declared > CHANGE_STARVATION:
+                    self.declare_streams(now)
+            else:  # flat out: a budget per tick
+                if self.changes:
+                    self.apply_changes(time.monotonic() + CHANGE_BUDGET)
+                if self.outputs.has_work():
+                    self.declare_streams(time.monotonic() + CHANGE_BUDGET)
             self._publish(world.step(tick))
             if world.sim_time >= next_odom - 1e-9:
                 next_odom = world.sim_time + odom_period
@@ -201,6 +212,8 @@ class ServerNode:
         while not stop.is_set():
             self.poll()
             self.apply_changes(time.monotonic() + CHANGE_BUDGET)
+            if self.outputs.has_work():
+                self.declare_streams(time.monotonic() + CHANGE_BUDGET)
             if not self._ready_for_tick():
                 self._wait_for_input(0.005)
                 self._reset_clock = True  # the clock held: pace from when it moves again
@@ -238,8 +251,9 @@ class ServerNode:
                 self.apply_changes(time.monotonic() + CHANGE_BUDGET)
 
     def _ready_for_tick(self) -> bool:
-        """False while there is no robot, or a new robot's token has not arrived yet."""
-        if len(self.world) == 0:
+        """False while there is no robot, a new robot's streams are not declared yet (it
+        would miss readings), or its token has not arrived yet."""
+        if len(self.world) == 0 or self.outputs.pending:
             return False
         now = time.monotonic()
         return all(rid in self._tokens or now - self._spawned_at.get(rid, 0.0) >
@@ -296,6 +310,14 @@ class ServerNode:
                 break
         self._last_change = time.monotonic()
         return done
+
+    def declare_streams(self, deadline: float) -> None:
+        """Declare the new robots' publishers (and undeclare the removed ones') until
+        ``deadline``; a robot whose streams cannot be declared is removed."""
+        for robot_id in self.outputs.declare_pending(deadline):
+            if robot_id in self.world:
+                self.remove_robot(robot_id, "its streams could not be declared")
+        self._last_declared = time.monotonic()
 
     def _guarded(self, where: str, function, *arguments) -> None:
         """Call a handler; whatever it raises is counted and logged, never propagated."""
@@ -551,7 +573,7 @@ class ServerNode:
         check_seed(request.seed)
         if robot_id in self.world:
             raise ValueError(f"duplicate robot id {robot_id!r}")
-        self.outputs.add_robot(robot_id, description)  # first: no body without publishers
+        self.outputs.add_robot(robot_id, description)  # declared soon, between ticks
         try:
             if self.ros2 is not None:
                 self.ros2.add_robot(robot_id, description)

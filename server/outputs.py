@@ -2,8 +2,11 @@
 ``SonarScan`` with all of a tick's readings), each laser's ``LaserScan``, odometry and
 collisions, and the clock.
 
-Publishers are declared when a body is made and undeclared when it goes, so that a
-subscriber's matching status follows the world. Free-running, a stream is encoded and sent
+Publishers are declared soon after a body is made, between ticks and after the world
+changes waiting (``declare_pending``: a declaration costs Zenoh time in proportion to the
+session's entities, so a storm of spawns is answered first and declared after), and
+undeclared the same way soon after it goes, so that a subscriber's matching status
+follows the world. A robot's streams start once its publishers are declared. Free-running, a stream is encoded and sent
 only while something subscribes to it (``Heard``: Zenoh tells each publisher when): a fleet
 listening to its robots' scans costs one put per robot per tick, not one per sonar. In lockstep everything is sent.
 Collisions are rare: they go out with ``session.put``, no publisher declared.
@@ -12,6 +15,7 @@ Collisions are rare: they go out with ``session.put``, no publisher declared.
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass, field
 
 import zenoh
@@ -77,15 +81,51 @@ class Outputs:
                  congestion: zenoh.CongestionControl, always: bool = False):
         self.session, self.prefix, self.congestion = session, prefix, congestion
         self.always = always  # lockstep: send every stream, listened to or not
-        self.links: dict[str, RobotLink] = {}
+        self.links: dict[str, RobotLink] = {}  # robots whose streams are declared
+        self.pending: dict[str, RobotDescription] = {}  # spawned, publishers not declared yet
+        self.retired: dict[str, RobotLink] = {}  # removed, publishers not undeclared yet
         self._clock = session.declare_publisher(keys.clock_key(prefix))
 
     def __contains__(self, robot_id: str) -> bool:
         return robot_id in self.links
 
     def add_robot(self, robot_id: str, description: RobotDescription) -> None:
-        """Declare a robot's publishers (before its body exists: a body never exists
-        without them). All or nothing: a failure undeclares what was declared."""
+        """Queue a robot's publishers for ``declare_pending``: declaring one costs Zenoh time
+        in proportion to every entity the session holds (about 0.3 ms each at 2,000 robots),
+        so a spawn's reply must not wait for them. Until they are declared the robot's
+        streams are not sent (``ready`` is False)."""
+        self.pending[robot_id] = description  # a re-used id's old ones may still be retired
+
+    def ready(self, robot_id: str) -> bool:
+        return robot_id in self.links
+
+    def has_work(self) -> bool:
+        return bool(self.pending or self.retired)
+
+    def declare_pending(self, deadline: float) -> list[str]:
+        """Declare the queued publishers, oldest robot first, until ``deadline`` (at least
+        one robot), then undeclare those of removed robots in the time left. Returns the
+        robots whose publishers could not be declared (the caller removes them)."""
+        failed = []
+        while self.pending:
+            robot_id, description = next(iter(self.pending.items()))
+            del self.pending[robot_id]
+            try:
+                self.links[robot_id] = self._declare(robot_id, description)
+            except zenoh.ZError as exc:
+                log.warning("%s: its streams could not be declared: %s", robot_id, exc)
+                failed.append(robot_id)
+            if time.monotonic() >= deadline:
+                return failed
+        while self.retired and time.monotonic() < deadline:
+            robot_id, link = next(iter(self.retired.items()))
+            del self.retired[robot_id]
+            for heard in link.heards():
+                heard.undeclare()
+        return failed
+
+    def _declare(self, robot_id: str, description: RobotDescription) -> RobotLink:
+        """A robot's publishers, all or nothing: a failure undeclares what was declared."""
         p, declared = self.prefix, []
 
         def publisher(key: str) -> Heard:
@@ -98,7 +138,7 @@ class Outputs:
             return declared[-1]
 
         try:
-            self.links[robot_id] = RobotLink(
+            return RobotLink(
                 sonars={s.name: publisher(keys.sonar_key(p, robot_id, s.name))
                         for s in description.sensors},
                 scan=publisher(keys.sonars_key(p, robot_id)),
@@ -113,10 +153,16 @@ class Outputs:
             raise
 
     def remove_robot(self, robot_id: str) -> None:
+        """Stop sending a robot's streams at once; its publishers are undeclared by
+        ``declare_pending`` (undeclaring costs as much as declaring)."""
+        self.pending.pop(robot_id, None)
         link = self.links.pop(robot_id, None)
         if link is not None:
-            for heard in link.heards():
-                heard.undeclare()
+            old = self.retired.pop(robot_id, None)
+            if old is not None:  # removed twice before the first was undeclared
+                for heard in old.heards():
+                    heard.undeclare()
+            self.retired[robot_id] = link
 
     def publish(self, result: StepResult, world: World) -> None:
         """A step's readings and collision events, each on its robot's keys (right after
@@ -153,7 +199,7 @@ class Outputs:
         for event in result.collisions:
             log.info("collision: %s at (%.3f, %.3f) with %s, %d so far", event.robot_id,
                      event.x, event.y, event.hit, event.count)
-            if event.robot_id in self.links:
+            if event.robot_id in self.links or event.robot_id in self.pending:
                 self.session.put(keys.collision_key(self.prefix, event.robot_id),
                                  encode(Collision(event.stamp, event.x, event.y, event.count,
                                                   event.hit)),

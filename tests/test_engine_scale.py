@@ -652,6 +652,7 @@ def test_outputs_publish_each_reading_on_its_key_and_collisions_with_what_was_hi
     for robot_id, x in (("a", 0.0), ("gone", 5.0), ("b", 1.2)):
         outputs.add_robot(robot_id, description)
         world.spawn(robot_id, description, pose=Pose(x, 0.0, 0.0))
+    outputs.declare_pending(math.inf)
     world.remove("gone")  # b's rows move: the readings must still go to b's keys
     outputs.remove_robot("gone")
     world.command("a", 0.5, 0.0)
@@ -675,6 +676,50 @@ def test_outputs_publish_each_reading_on_its_key_and_collisions_with_what_was_hi
     bumps = {key: decode(data, Collision) for key, data in sent if key.endswith("/collision")}
     assert {key: (m.hit, m.count) for key, m in bumps.items()} == {
         "wallsim/robots/a/collision": ("b", 1), "wallsim/robots/b/collision": ("a", 1)}
+
+
+def test_a_spawned_robots_publishers_are_declared_later_and_undeclared_later():
+    """A spawn's reply does not wait for Zenoh declarations: add_robot only queues them,
+    declare_pending declares them (then its streams go out) and, after a remove, undeclares
+    them; a robot whose declaration fails is handed back to be removed."""
+    import zenoh
+
+    from server.outputs import Outputs
+
+    session = _Session()
+    declared, undeclared = [], []
+    make = session.declare_publisher
+
+    def declare_publisher(key, **kw):
+        if "/broken/" in key:
+            raise zenoh.ZError("no more room")
+        declared.append(key)
+        publisher = make(key, **kw)
+        publisher.undeclare = lambda: undeclared.append(key)
+        return publisher
+
+    session.declare_publisher = declare_publisher
+    outputs = Outputs(session, "wallsim", None)
+    declared.clear()  # the clock's
+    world = World(make_map(), cmd_timeout=None)
+    description = RobotDescription(radius=0.2, sensors=[forward_sonar()])
+    for robot_id, x in (("a", 0.0), ("broken", 3.0)):
+        outputs.add_robot(robot_id, description)
+        world.spawn(robot_id, description, pose=Pose(x, 0.0, 0.0))
+    assert declared == [] and outputs.has_work() and not outputs.ready("a")
+    outputs.publish(world.step(world.tick_dt), world)
+    assert session.sent == []  # no streams before the publishers exist
+    assert outputs.declare_pending(math.inf) == ["broken"]
+    assert outputs.ready("a") and not outputs.has_work()
+    assert sorted(declared) == ["wallsim/robots/a/odom", "wallsim/robots/a/sonar/front",
+                                "wallsim/robots/a/sonars"]
+    outputs.publish(world.step_to_next_reading(), world)
+    assert {key for key, _ in session.sent} == {"wallsim/robots/a/sonar/front",
+                                                "wallsim/robots/a/sonars"}
+    outputs.remove_robot("a")
+    assert undeclared == [] and not outputs.ready("a") and outputs.has_work()
+    assert outputs.declare_pending(math.inf) == []
+    assert set(undeclared) == set(declared) and not outputs.has_work()
 
 
 @pytest.mark.system
