@@ -6,9 +6,9 @@ clock must keep ticking and a status query must be answered; afterwards every sp
 its reply, and the robot still follows, with no collision. The same for 2,000 deletes.
 Nothing here is timed: what is asserted are events (readings and answers that came
 before the last reply). The storm's bodies have no sonars, so that the test exercises the
-server's queue and not the engine's per-spawn cost (O(robots) today: 2,000 default robots
-take minutes to spawn). ``benchmarks/storm.py`` runs the same storm, with default robots
-too, and prints the figures (reply latencies, real-time factor, reading rate).
+server's queue rather than the sensors. ``benchmarks/storm.py`` runs the same storm, with
+default robots too, and prints the figures (reply latencies, real-time factor, reading
+rate).
 """
 
 from __future__ import annotations
