@@ -388,13 +388,23 @@ def robots_section() -> list[str]:
         "on its right waits by it, `yield_for` s at most, while the other turns out and "
         "passes. `corner_clear` makes the corner swing go straight on for a second when "
         "the wall was lost from too close, so that it does not swing back into a body "
-        "beside it, out of the sonars' view. **Collisions met, success not:** no robot "
-        "bumps in these 50 episodes, but about 30 % of the robots end up following the "
-        "other wall of the ring for part of the episode after an encounter (pushed off a "
-        "corner of the inner D, or out into the corridor while passing) and leave the "
-        "limits of the wall they followed most. The zero is fragile: `corner_clear` 0.5 "
-        "or 2 s, or `meet_distance` 1.2 or 2 m, each leave 6 to 14 collisions in one to "
-        "three episodes of the 50.", "",    ]
+        "beside it, out of the sonars' view. Those alone left no bump in these 50 episodes "
+        "but only 69.5 % of the robots successful: after an encounter about 30 % of them "
+        "followed the other wall of the ring for part of the episode (pushed off a corner "
+        "of the inner D, or out into the corridor while passing; turned round on the spot, "
+        "so that the tracked sonar took the other wall; or following the other robot "
+        "itself). `hold_wall` keeps to the kind of the first wall: once it is classified "
+        "(`classify_turn`), the robot tells the kind of the wall it follows at any time "
+        "from the way it goes round the middle of its own path (dead reckoning), and "
+        "after `hold_judge` (1 m) along the other kind it leaves it and crosses back, as "
+        "`--follow outer|inner` does; a tracked reading lost within `corner_clear` of "
+        "being too close (something small beside it: another robot) sends it back to its "
+        "wall at once. **Both met:** 0 collisions and 96.5 % of the robots successful. "
+        "The margin is thin: `hold_judge` 0.5 m gives the same, 2 m leaves 4 collisions "
+        "and 93 % (without the lost-from-too-close rule, 1 m gives 93.5 % and 0, 0.5 m "
+        "93 % and 16 collisions). Of the 7 robot runs that fail, 6 spend 88 to 95 % of the "
+        "time within the limits (one to four tracking losses each), and one (episode 34, "
+        "robot0) finds no wall at all (it moves 1 m), as before `hold_wall`.", "",    ]
 
 
 def follow_section() -> list[str]:
@@ -658,10 +668,10 @@ def goals_section() -> list[str]:
     return [
         "### The issue's goals", "",
         "Each goal of issue 10 with the figure measured for it (the tables below have the "
-        "rest), judged by this page's script from the JSON. Item 2 is the one measured "
-        "goal not met: four robots in the `dd` ring no longer bump into each other "
-        "(`meet` and `corner_clear`, section 2), but after an encounter about 30 % of them "
-        "follow the other wall for part of the episode.", "",
+        "rest), judged by this page's script from the JSON. Item 2, four robots in the "
+        "`dd` ring, is met with `meet` and `corner_clear` (no bumps) and `hold_wall` "
+        "(back to the robot's own wall after an encounter, section 2), with little "
+        "margin.", "",
         table(["item", "goal", "measured", ""], rows), "",
     ]
 

@@ -17,6 +17,9 @@ so the paper's defaults run exactly the paper's layers.
     give_way  (``give_way``)       something close on the right that moves: stop, let it by
     leave     (``follow``: outer / inner)  the wall turns the wrong way: turn away from it,
                                    cross, and search for the other one
+              (``hold_wall``, ``follow: any``)  the same, back to the kind (outer / inner)
+                                   of the first wall classified, once the robot follows the
+                                   other kind or lost what it followed from too close
     approach  (``approach``)       a wall too far, or lost at range: drive towards it
     corner    (``corner``)         out of range just after the wall was near: a tight swing
     choose_side (``follow``: left / right)  searching, only the other side sees a wall:
@@ -187,12 +190,12 @@ class Leave(Beyond):
 
     @classmethod
     def enabled(cls, params: ControllerParams) -> bool:
-        return params.follow in ("outer", "inner")
+        return params.follow in ("outer", "inner") or _holds(params)
 
     def propose(self, percept: Percept) -> Proposal | None:
         state, p = percept.state, self.params
         if state.mode is Mode.FOLLOWING:
-            return self._judge(percept)
+            return self._hold(percept) if p.follow == "any" else self._judge(percept)
         if state.task == LEAVE_TURN:
             error = _wrap(state.task_target - state.heading)
             if abs(error) > 0.05:
@@ -218,6 +221,77 @@ class Leave(Beyond):
             middle += math.pi
         return Proposal(self.name, Command(0.0, 0.0), give_up=True, task=LEAVE_TURN,
                         target=state.heading + _wrap(middle - state.heading))
+
+    def _hold(self, percept: Percept) -> Proposal | None:
+        """``hold_wall`` with ``follow: any``: the first wall classified (``classify_turn``)
+        sets the kind to keep; the path run along walls of that kind keeps the middle of
+        the loop (dead reckoning). Afterwards the kind of the wall followed is read at
+        once from the way the robot goes round that middle: on the tracked side's wall,
+        going round it towards that side is an inner wall, the other way an outer one.
+        Judged only while following steadily (band, close, far), going round the middle
+        rather than towards or away from it. The other kind for ``hold_judge`` m on end
+        (another robot pushed it across, or it turned round on the spot and its sonar
+        took the other wall): leave it, cross back and search, as ``follow: outer|inner``
+        does."""
+        state, p = percept.state, self.params
+        if state.held_kind is None:
+            if abs(state.turned) >= p.classify_turn:
+                state.held_kind = "inner" if state.turned > 0 else "outer"
+                state.held_sum = state.path_sum
+            return None
+        if percept.tracked_zone is Zone.OUT_OF_RANGE and state.too_close_at is not None \
+                and percept.time - state.too_close_at < p.corner_clear \
+                and state.behaviour not in ("corner", self.name):
+            return self._back(percept, "outer" if state.held_kind == "inner" else "inner")
+        kind = _kind_round(percept)
+        if kind is None:
+            return None
+        if kind == state.held_kind:
+            state.wrong_from = None
+            return None
+        if state.wrong_from is None:
+            state.wrong_from = state.odometer
+        if state.odometer - state.wrong_from < p.hold_judge:
+            return None
+        return self._back(percept, kind)
+
+    def _back(self, percept: Percept, kind: str) -> Proposal:
+        """Leave a wall of ``kind`` for the kind held: towards the middle from an outer
+        one, away from it from an inner one."""
+        state = percept.state
+        sx, sy, total = state.held_sum
+        middle = math.atan2(sy / total - state.y, sx / total - state.x)
+        if kind == "inner":  # away from the middle
+            middle += math.pi
+        state.wrong_from = None
+        return Proposal(self.name, Command(0.0, 0.0), give_up=True, task=LEAVE_TURN,
+                        target=state.heading + _wrap(middle - state.heading))
+
+
+def _holds(params: ControllerParams) -> bool:
+    return params.hold_wall and params.follow == "any"
+
+
+STEADY = ("band", "close", "far")  # following layers that keep the robot along its wall
+ROUND_FROM = 1.0  # m: nearer the middle than this, which way round is not judged
+ROUND_SINE = 0.5  # the sine of the heading from the middle, at least: going round it
+
+
+def _kind_round(percept: Percept) -> str | None:
+    """The kind of the wall followed, from the way round the held middle (None: not now)."""
+    state = percept.state
+    sx, sy, total = state.held_sum
+    if total <= 0 or state.behaviour not in STEADY or state.tracked is None:
+        return None
+    dx, dy = state.x - sx / total, state.y - sy / total
+    radius = math.hypot(dx, dy)
+    if radius < ROUND_FROM:
+        return None
+    across = (dx * math.sin(state.heading) - dy * math.cos(state.heading)) / radius
+    if abs(across) < ROUND_SINE:
+        return None
+    way = 1 if across > 0 else -1  # +1: counter-clockwise round the middle
+    return "inner" if way == percept.towards_wall else "outer"
 
 
 class Cross(Beyond):

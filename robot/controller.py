@@ -92,6 +92,8 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     classify_turn: float = 2.5    # rad turned round a wall before it counts as outer/inner
     leave_outer_turn: float = 5.0  # rad turned along an outer wall before it is left
     cross_distance: float = 8.0   # m driven straight at most, away from a wall left behind
+    hold_wall: bool = False       # follow: any: keep to the kind (outer / inner) of the first wall
+    hold_judge: float = 1.0       # m driven steadily along the other kind before it is left
     corner: bool = False          # a tight swing round a corner of a small wall
     corner_linear: float = 0.4    # m/s, and ...
     corner_angular_tight: float = 0.5  # rad/s: the corner layer's swing (a 0.8 m circle)
@@ -189,6 +191,9 @@ class ControllerState:
     path_sum: tuple[float, float, float] = (0.0, 0.0, 0.0)  # sum of x ds, y ds, ds since found
     turned: float = 0.0          # rad turned towards the tracked wall since it was found
     wall_kind: str | None = None  # outer / inner, once ``turned`` says so
+    held_kind: str | None = None  # hold_wall: the kind of the first wall classified, ...
+    held_sum: tuple[float, float, float] = (0.0, 0.0, 0.0)  # ... the path along it (as path_sum)
+    wrong_from: float | None = None  # ... and the odometer where the other kind was first judged
     task: str | None = None      # a manoeuvre of a layer beyond the paper, in progress
     task_heading: float = 0.0    # the heading and the odometer where it began
     task_odometer: float = 0.0
@@ -492,6 +497,10 @@ class WallFollower:
                 sx, sy, total = state.path_sum
                 state.path_sum = (sx + state.x * abs(step), sy + state.y * abs(step),
                                   total + abs(step))
+                if state.held_kind is not None and state.wrong_from is None:
+                    sx, sy, total = state.held_sum
+                    state.held_sum = (sx + state.x * abs(step), sy + state.y * abs(step),
+                                      total + abs(step))
             self.monitor.update(time, state.heading, readings, state.odometer)
             readings = self.monitor.view(readings)
         percept = Percept(time, dt, readings, state, self.sonars, self.thresholds,
@@ -506,6 +515,7 @@ class WallFollower:
             state.mode, state.tracked = Mode.FOLLOWING, winner.track
             state.turned, state.wall_kind, state.path_sum = 0.0, None, (0.0, 0.0, 0.0)
             state.task = None  # a new wall: no manoeuvre carries over
+            state.wrong_from = None
             if state.wall_found_at is None:
                 state.wall_found_at = percept.time
         elif winner.give_up:
@@ -563,6 +573,7 @@ PARAM_RANGES = {
     "classify_turn": (0.0, 1000.0, True, "rad"),
     "leave_outer_turn": (0.0, 1000.0, True, "rad"),
     "cross_distance": (0.0, 1e6, True, "m"),
+    "hold_judge": (0.0, 1e6, False, "m"),
     "corner_linear": (0.0, 100.0, True, "m/s"),
     "corner_angular_tight": (0.0, 100.0, True, "rad/s"),
     "corner_window": (0.0, 86400.0, True, "s"),

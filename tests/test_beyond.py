@@ -89,10 +89,15 @@ def test_each_layer_is_switched_on_by_its_own_parameter(switch, added):
 
 def test_the_extended_file_switches_every_layer_on_and_each_can_go_off(tmp_path):
     layers = [type(x) for x in WallFollower([LEFT, RIGHT], EXTENDED).layers]
-    # follow: any in the file, so neither Leave nor ChooseSide (--follow brings one)
-    assert set(ALL_LAYERS) - set(layers) == {Leave, Cross, ChooseSide}
-    assert Leave in [type(x) for x in WallFollower([LEFT], with_follow(EXTENDED, "inner")).layers]
     text = open("robot/params/wall_follower_extended.yaml").read()
+    # follow: any in the file, so no ChooseSide (--follow left|right brings it); Leave and
+    # Cross hold the first wall's kind (hold_wall)
+    assert set(ALL_LAYERS) - set(layers) == {ChooseSide}
+    path = tmp_path / "hold_wall.yaml"
+    path.write_text(text.replace("\nhold_wall: true", "\nhold_wall: false"))
+    without = [type(x) for x in WallFollower([LEFT, RIGHT], load_params(path)).layers]
+    assert set(ALL_LAYERS) - set(without) == {Leave, Cross, ChooseSide}
+    assert Leave in [type(x) for x in WallFollower([LEFT], with_follow(EXTENDED, "inner")).layers]
     for switch, layer in (("avoid", Avoid), ("check_sensors", Failover), ("corner", Corner),
                           ("approach", Approach), ("give_way", GiveWay), ("meet", Meet)):
         path = tmp_path / f"{switch}.yaml"
@@ -491,3 +496,96 @@ def test_two_robots_head_on_on_one_wall_pass_with_meet_and_bump_without(gap):
     assert hits == 0 and east > gap and west < -gap  # passed each other, went on
     hits, _, _ = _head_on(msgspec.structs.replace(EXTENDED, meet=False), gap)
     assert hits > 0
+
+
+# --------------------------------------------------------------------------- hold_wall
+
+def _held_inner(params: ControllerParams) -> tuple[WallFollower, float]:
+    """Round a wall on the left (far (d): turning towards it), until ``hold_wall`` holds it
+    as inner; the time of the last step."""
+    wf = WallFollower([LEFT, RIGHT], params)
+    t = 0.0
+    wf.step(t, {"left": 2.0, "right": INF})
+    while wf.state.held_kind is None and t < 100:
+        t += DT
+        wf.step(t, {"left": 2.0, "right": INF})
+    return wf, t
+
+
+def _middle(wf: WallFollower) -> tuple[float, float]:
+    sx, sy, total = wf.state.held_sum
+    return sx / total, sy / total
+
+
+def test_hold_wall_classifies_the_first_wall_only_with_follow_any():
+    wf, _ = _held_inner(on(hold_wall=True))
+    assert wf.state.held_kind == "inner" and abs(wf.state.turned) >= P.classify_turn
+    assert Leave in [type(x) for x in wf.layers] and Cross in [type(x) for x in wf.layers]
+    wf, _ = _held_inner(P)
+    assert wf.state.held_kind is None  # off by default: the paper's layers only
+    assert Leave not in [type(x) for x in WallFollower([LEFT], with_follow(
+        on(hold_wall=True), "left")).layers]
+
+
+def test_hold_wall_leaves_the_other_kind_after_turning_round():
+    """Held inner (going round it counter-clockwise, wall on the left), the robot turns round
+    on the spot (too close) and follows on: the left sonar's wall now goes round the middle
+    clockwise, an outer wall. Past ``hold_judge`` m it leaves it, towards the middle."""
+    for hold in (True, False):
+        wf, t = _held_inner(on(hold_wall=True))
+        if not hold:  # the same state, without the layer
+            wf.layers = [layer for layer in wf.layers if not isinstance(layer, (Leave, Cross))]
+        start = wf.state.heading
+        while abs(wf.state.heading - start) < math.pi:  # turn round away from the wall
+            t += DT
+            wf.step(t, {"left": 0.3, "right": INF})
+            assert wf.state.behaviour == "too_close"
+        odometer, behaviours = wf.state.odometer, set()
+        while wf.state.odometer - odometer < 2 * P.hold_judge:
+            t += DT
+            wf.step(t, {"left": 1.0, "right": INF})  # band: straight on
+            behaviours.add(wf.state.behaviour)
+            if wf.state.behaviour == "leave":
+                break
+        if not hold:
+            assert behaviours == {"band"} and wf.state.mode is Mode.FOLLOWING
+            continue
+        assert wf.state.behaviour == "leave" and wf.state.mode is Mode.SEARCHING
+        assert wf.state.task == "leave_turn"
+        assert P.hold_judge <= wf.state.odometer - odometer < P.hold_judge + 0.1
+        mx, my = _middle(wf)
+        towards = math.atan2(my - wf.state.y, mx - wf.state.x)
+        assert math.cos(wf.state.task_target - towards) > 0.99  # towards the middle
+
+
+def test_hold_wall_keeps_the_kind_held_while_it_goes_round_it():
+    wf, t = _held_inner(on(hold_wall=True))
+    for i in range(600):  # whole laps more: always inner
+        wf.step(t + (i + 1) * DT, {"left": 2.0, "right": INF})
+        assert wf.state.behaviour == "far"
+    assert wf.state.wrong_from is None
+
+
+def test_hold_wall_leaves_what_was_lost_from_too_close():
+    """Too close, then nothing at all within ``corner_clear`` s: something small beside the
+    robot (another robot), not its wall: back to the kind held at once (held inner: towards
+    the middle). Without ``corner_clear``, the paper's layers carry on."""
+    for clear in (1.0, 0.0):
+        wf, t = _held_inner(on(hold_wall=True, corner_clear=clear))
+        run(wf, {"left": 0.3, "right": INF}, t + DT, steps=3)
+        assert wf.state.behaviour == "too_close"
+        run(wf, {"left": INF, "right": INF}, t + 4 * DT)
+        if not clear:
+            assert wf.state.behaviour == "out_of_range" and wf.state.mode is Mode.FOLLOWING
+            continue
+        assert wf.state.behaviour == "leave" and wf.state.task == "leave_turn"
+        mx, my = _middle(wf)
+        towards = math.atan2(my - wf.state.y, mx - wf.state.x)
+        assert math.cos(wf.state.task_target - towards) > 0.99
+
+
+def test_hold_judge_is_checked(tmp_path):
+    path = tmp_path / "p.yaml"
+    path.write_text("hold_wall: true\nhold_judge: -1\n")
+    with pytest.raises(Exception, match="hold_judge"):
+        load_params(path)

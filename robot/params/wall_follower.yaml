@@ -26,6 +26,8 @@ follow: any               # any (the paper: the first wall met), outer, inner, l
 classify_turn: 2.5        # rad turned round a wall before it is judged outer or inner
 leave_outer_turn: 5.0    # rad turned along an outer wall before leaving it (towards its middle)
 cross_distance: 8.0       # m: at most this far across, leaving a wall of the wrong kind
+hold_wall: false          # follow: any: keep to the kind (outer/inner) of the first wall classified
+hold_judge: 1.0           # m along the other kind before it is left for the kind held
 corner: false             # a tight swing round the corners of a small wall
 corner_linear: 0.4        # m/s, with ...
 corner_angular_tight: 0.5 # rad/s: the corner swing (a 0.8 m circle)
