@@ -18,8 +18,9 @@ def test_the_spawn_schedule_reads_each_body_the_server_logged(tmp_path):
     with running_server(tmp_path, "d.yaml") as (_, _, session):
         made = {}
         for robot_id in ("a", "b"):
+            # a cold numba cache compiles the kernels at the first spawn: give it time
             kind, data = query(session, keys.spawn_key(P),
-                               SpawnRequest(robot_id, None, None, None, 7))
+                               SpawnRequest(robot_id, None, None, None, 7), timeout=60)
             assert kind == "ok", data
             made[robot_id] = decode(data, Spawned).pose
     schedule = spawn_schedule(tmp_path / "server.log")

@@ -328,10 +328,13 @@ def test_the_compose_demo_runs_scales_survives_a_server_crash_and_comes_down_cle
         assert ids(first) < ids(scaled)
         assert len(demo.containers("robot-left")) == 3
         assert set(demo.status()["robots"]) == ids(scaled)
-        moving: set[str] = set()
-        frames.until(lambda f: moving.update(r["id"] for r in f["robots"]
-                                             if r["linear"] > 0) or moving == ids(scaled),
-                     60, "the new robots driving")
+        # driven by their clients: moving, or bumping (a collision is a commanded move that
+        # a body blocked: two paper robots that meet head-on in the left corridor block
+        # each other for good, which the paper's controller cannot undo; docs/results.md)
+        driven: set[str] = set()
+        frames.until(lambda f: driven.update(r["id"] for r in f["robots"]
+                                             if r["linear"] > 0 or r["collisions"] > 0)
+                     or driven == ids(scaled), 60, "the new robots driving")
 
         # the server's process dies (no `docker kill`, which counts as stopped on purpose):
         # its restart policy starts it again, and the robots spawn their bodies again
