@@ -399,12 +399,16 @@ def robots_section() -> list[str]:
         "after `hold_judge` (1 m) along the other kind it leaves it and crosses back, as "
         "`--follow outer|inner` does; a tracked reading lost within `corner_clear` of "
         "being too close (something small beside it: another robot) sends it back to its "
-        "wall at once. **Both met:** 0 collisions and 96.5 % of the robots successful. "
-        "The margin is thin: `hold_judge` 0.5 m gives the same, 2 m leaves 4 collisions "
-        "and 93 % (without the lost-from-too-close rule, 1 m gives 93.5 % and 0, 0.5 m "
-        "93 % and 16 collisions). Of the 7 robot runs that fail, 6 spend 88 to 95 % of the "
-        "time within the limits (one to four tracking losses each), and one (episode 34, "
-        "robot0) finds no wall at all (it moves 1 m), as before `hold_wall`.", "",    ]
+        "wall at once: 0 collisions and 96.5 % of the robots successful. The margin is "
+        "thin: `hold_judge` 0.5 m gave the same, 2 m left 4 collisions and 93 % (without "
+        "the lost-from-too-close rule, 1 m gave 93.5 % and 0, 0.5 m 93 % and 16 "
+        "collisions). One of the 7 robot runs that failed then (episode 34, robot0) found "
+        "no wall at all: its side sonar read too close at the start, and `avoid` turned it "
+        "on the spot, searching, for the whole episode (it moved 1 m). `look_round` (made "
+        "for item 5) tracks a wall too close at the start at once, and that robot follows "
+        "its wall. **Both met:** 0 collisions and 97.0 % of the robots successful; the 6 "
+        "robot runs that fail spend 87 to 95 % of the time within the limits (one to four "
+        "tracking losses each).", "",    ]
 
 
 def follow_section() -> list[str]:
@@ -496,9 +500,18 @@ def small_d_section() -> list[str]:
         "swing on a 0.8 m circle instead of (f)'s 1.3 m one, tight enough for a sonar turned "
         "45 degrees forward to come back to a 1 m wall. The robot then holds the small D "
         "within the limits but close (a 30 degree cone 45 degrees forward only sees a 1 m "
-        "wall from nearer than the band), so the band column is low. With `any`, a robot "
-        "whose first wall is the outer D keeps it, as the paper's would; `--follow inner` "
-        "takes it to the small D.", "",
+        "wall from nearer than the band), so the band column is low. With `any`, the "
+        "robot keeps to the kind of its first wall (`hold_wall`), and before `look_round` "
+        "only 47 of the 100 ended on the inner D: the other 53 all started facing away "
+        "from it, their first return the outer D at the edge of range (2.75 to 3 m, beyond "
+        "maxLimit) while the inner D, 0.4 to 1.7 m away, lay behind the robot or in the "
+        "blind sector ahead, and the outer D was held. `look_round` turns the robot round "
+        "once on the spot at the start when no wall is within maxLimit, and takes the "
+        "first wall that comes within it (one too close at once: `avoid` would turn the "
+        "robot off it first, and a 1 m wall slips out of the cone): the inner D in every "
+        "episode. `--follow inner` reached it before by leaving the outer D (47 % "
+        "successful over the whole episode, 63 losses, settled after a median 69 s); it "
+        "no longer has to.", "",
         "![d_small, extended](results/d_small_ext.png)", "",
     ]
 
@@ -671,7 +684,9 @@ def goals_section() -> list[str]:
         "rest), judged by this page's script from the JSON. Item 2, four robots in the "
         "`dd` ring, is met with `meet` and `corner_clear` (no bumps) and `hold_wall` "
         "(back to the robot's own wall after an encounter, section 2), with little "
-        "margin.", "",
+        "margin. Item 5, the small inner D with `follow: any`, is met with `look_round` "
+        "(section 5): the robot looks round at the start instead of taking the outer D at "
+        "the edge of range.", "",
         table(["item", "goal", "measured", ""], rows), "",
     ]
 

@@ -22,6 +22,8 @@ so the paper's defaults run exactly the paper's layers.
                                    other kind or lost what it followed from too close
     approach  (``approach``)       a wall too far, or lost at range: drive towards it
     corner    (``corner``)         out of range just after the wall was near: a tight swing
+    look_round (``look_round``)    the start, no wall within maxLimit: turn round once on
+                                   the spot, for one that is (behind, or in the blind sector)
     choose_side (``follow``: left / right)  searching, only the other side sees a wall:
                                    turn on the spot until the side asked for has it
 
@@ -56,7 +58,7 @@ from robot.controller import (
 )
 
 LEAVE_TURN, LEAVE_CROSS, TURN_ROUND = "leave_turn", "leave_cross", "turn_round"
-CHOOSE = "choose_side"
+CHOOSE, LOOK = "choose_side", "look_round"
 CROSS_CLEAR = 1.0  # m: crossing, walls seen before this far are the one left behind
 
 
@@ -364,6 +366,47 @@ class ChooseSide(Beyond):
         return Proposal(self.name, Command(0.0, side * p.angular), task=CHOOSE)
 
 
+class LookRound(Beyond):
+    """The start: searching for the first wall, and no sonar that may be tracked has a wall
+    within maxLimit. The paper's robot drives straight ahead, or takes a wall seen at the
+    edge of range, while the wall beside it may lie behind it or in the blind sector ahead.
+    Turn round once on the spot first (away from the side that sees something at range, if
+    one does); as soon as a trackable sonar has a wall within maxLimit, found_wall takes it
+    (a wall too close is taken here, turning away from it on the spot as (a) does:
+    ``avoid`` would turn away from it before anything tracks it, and a small wall slips out
+    of the cone, the robot then searching away from it). A whole turn without one: on as
+    the paper (the far wall, or the search), one turn later. Once per controller run: a
+    wall within maxLimit, or the turn done, and it speaks no more (a search after
+    ``leave`` or ``lost`` takes the next wall met, as before)."""
+
+    name, switch = "look_round", "look_round"
+
+    def propose(self, percept: Percept) -> Proposal | None:
+        state, p = percept.state, self.params
+        if state.looked or state.mode is not Mode.SEARCHING or state.wall_found_at is not None:
+            return None
+        names = percept.trackable if percept.trackable is not None else tuple(percept.sonars)
+        hits = list(_hits(percept, names))
+        near = [(reading, name) for reading, name in hits
+                if reading < percept.thresholds[name].max_limit]
+        if near:
+            state.looked = True
+            reading, name = min(near)
+            if _too_close(percept, name):  # take it now, turning away as (a) does
+                side = percept.sonars[name].side
+                return Proposal(self.name, Command(0.0, -side * p.angular), track=name)
+            return None  # found_wall takes it
+        if state.task == LOOK:
+            if abs(state.heading - state.task_heading) >= 2 * math.pi:
+                state.looked, state.task = True, None  # nothing nearer all round
+                return None
+            return Proposal(self.name, Command(0.0, state.task_side * p.angular))
+        if state.task is not None:
+            return None
+        turn = -percept.sonars[min(hits)[1]].side if hits else 1  # the other way first
+        return Proposal(self.name, Command(0.0, turn * p.angular), task=LOOK)
+
+
 class Approach(Beyond):
     """Open floor: the tracked wall is far (too far, or lost at range) and has not been
     near lately. The paper stops and turns towards it (e), which swings a side sonar off a
@@ -512,10 +555,10 @@ STRAIGHT = 0.15  # rad turned at most over the window
 
 
 ALL_LAYERS: tuple[type[Behaviour], ...] = (  # highest priority first
-    Failover, ChooseSide, Leave, Meet, Avoid, Guard, GiveWay, Cross, TooClose, Close, Band, Far,
-    Lost, Approach, TooFar, Corner, OutOfRange, FoundWall, Search)
+    Failover, ChooseSide, Leave, LookRound, Meet, Avoid, Guard, GiveWay, Cross, TooClose, Close,
+    Band, Far, Lost, Approach, TooFar, Corner, OutOfRange, FoundWall, Search)
 
 assert [layer for layer in ALL_LAYERS if not issubclass(layer, Beyond)] == list(LAYERS)
 
 __all__ = ["ALL_LAYERS", "Avoid", "Failover", "Leave", "Cross", "ChooseSide", "GiveWay", "Meet",
-           "Approach", "Corner"]
+           "Approach", "Corner", "LookRound"]

@@ -94,6 +94,7 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     cross_distance: float = 8.0   # m driven straight at most, away from a wall left behind
     hold_wall: bool = False       # follow: any: keep to the kind (outer / inner) of the first wall
     hold_judge: float = 1.0       # m driven steadily along the other kind before it is left
+    look_round: bool = False      # the start, no wall within maxLimit: turn round once for one
     corner: bool = False          # a tight swing round a corner of a small wall
     corner_linear: float = 0.4    # m/s, and ...
     corner_angular_tight: float = 0.5  # rad/s: the corner layer's swing (a 0.8 m circle)
@@ -194,6 +195,7 @@ class ControllerState:
     held_kind: str | None = None  # hold_wall: the kind of the first wall classified, ...
     held_sum: tuple[float, float, float] = (0.0, 0.0, 0.0)  # ... the path along it (as path_sum)
     wrong_from: float | None = None  # ... and the odometer where the other kind was first judged
+    looked: bool = False         # look_round: turned round once already (or needs not)
     task: str | None = None      # a manoeuvre of a layer beyond the paper, in progress
     task_heading: float = 0.0    # the heading and the odometer where it began
     task_odometer: float = 0.0

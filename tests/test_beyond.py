@@ -20,6 +20,7 @@ from robot.beyond import (
     Failover,
     GiveWay,
     Leave,
+    LookRound,
     Meet,
 )
 from robot.controller import (
@@ -80,6 +81,7 @@ def test_the_papers_defaults_run_the_papers_layers_only():
     ({"follow": "left"}, [ChooseSide]), ({"follow": "right"}, [ChooseSide]),
     ({"corner": True}, [Corner]), ({"approach": True}, [Approach]),
     ({"give_way": True}, [GiveWay]), ({"meet": True}, [Meet]),
+    ({"look_round": True}, [LookRound]),
 ])
 def test_each_layer_is_switched_on_by_its_own_parameter(switch, added):
     layers = [type(x) for x in WallFollower([LEFT, RIGHT], on(**switch)).layers]
@@ -99,7 +101,8 @@ def test_the_extended_file_switches_every_layer_on_and_each_can_go_off(tmp_path)
     assert set(ALL_LAYERS) - set(without) == {Leave, Cross, ChooseSide}
     assert Leave in [type(x) for x in WallFollower([LEFT], with_follow(EXTENDED, "inner")).layers]
     for switch, layer in (("avoid", Avoid), ("check_sensors", Failover), ("corner", Corner),
-                          ("approach", Approach), ("give_way", GiveWay), ("meet", Meet)):
+                          ("approach", Approach), ("give_way", GiveWay), ("meet", Meet),
+                          ("look_round", LookRound)):
         path = tmp_path / f"{switch}.yaml"
         path.write_text(text.replace(f"\n{switch}: true", f"\n{switch}: false"))
         without = [type(x) for x in WallFollower([LEFT, RIGHT], load_params(path)).layers]
@@ -404,7 +407,9 @@ def test_give_way_stops_for_a_robot_the_engine_shows_on_the_right(interact):
     world.spawn("me", description, pose=Pose(0.0, 0.0, 0.0))
     world.spawn("other", description, pose=Pose(0.7, -0.7, math.pi / 2))
     world.command("other", 0.1, 0.0)  # it moves: give_way waits for it
-    pilot = Pilot(description, EXTENDED)
+    # look_round off: with ghost robots nothing is near at the start, and it would turn
+    # round on the spot first rather than drive on
+    pilot = Pilot(description, msgspec.structs.replace(EXTENDED, look_round=False))
     commands = []
     while world.sim_time < 0.5:
         readings = world.step_to_next_reading().readings
@@ -589,3 +594,79 @@ def test_hold_judge_is_checked(tmp_path):
     path.write_text("hold_wall: true\nhold_judge: -1\n")
     with pytest.raises(Exception, match="hold_judge"):
         load_params(path)
+
+
+# --------------------------------------------------------------------------- look_round
+
+def test_look_round_turns_once_for_a_wall_nearer_than_one_seen_at_range():
+    """At the start only a wall at range (left, beyond maxLimit): the paper's robot takes
+    it; with ``look_round`` the robot turns on the spot, away from it, and takes the first
+    wall within maxLimit that comes round (here on the right)."""
+    paper = WallFollower([LEFT, RIGHT, FRONT], on(avoid=True))
+    paper.step(0.0, {"left": 2.8, "right": INF, "front": INF})
+    assert paper.state.tracked == "left"
+    wf = WallFollower([LEFT, RIGHT, FRONT], on(avoid=True, look_round=True))
+    command = run(wf, {"left": 2.8, "right": INF, "front": INF}, steps=20)
+    assert wf.state.mode is Mode.SEARCHING and wf.state.behaviour == "look_round"
+    assert command == Command(0.0, -P.angular)  # on the spot, away from the far wall
+    run(wf, {"left": INF, "right": 0.9, "front": INF}, 20 * DT)
+    assert wf.state.tracked == "right" and wf.state.behaviour == "found_wall"
+    run(wf, {"left": INF, "right": 2.8, "front": INF}, 21 * DT, steps=50)
+    assert "look_round" not in wf.state.behaviour  # once: never again after a wall
+
+
+def test_look_round_takes_the_far_wall_after_a_whole_turn_and_never_again():
+    wf = WallFollower([LEFT, RIGHT], on(look_round=True))
+    ticks = int(2 * math.pi / P.angular / DT)
+    for i in range(ticks):
+        wf.step(i * DT, {"left": 2.8, "right": INF})
+        assert wf.state.behaviour == "look_round"
+    run(wf, {"left": 2.8, "right": INF}, ticks * DT, steps=2)
+    assert wf.state.tracked == "left" and abs(wf.state.heading) >= 2 * math.pi - 0.1
+    # nothing seen at all: one turn, then the paper's search straight on
+    wf = WallFollower([LEFT, RIGHT], on(look_round=True))
+    for i in range(ticks):
+        assert wf.step(i * DT, {"left": INF, "right": INF}) == Command(0.0, P.angular)
+    command = run(wf, {"left": INF, "right": INF}, ticks * DT, steps=20)
+    assert wf.state.behaviour == "search" and command.linear > 0 and command.angular == 0
+
+
+def test_look_round_takes_a_wall_too_close_before_avoid_turns_it_out_of_view():
+    """Turning round, a side sonar comes onto a wall too close: it is tracked at once and
+    the robot turns away from it on the spot, as (a) does. Without the layer, ``avoid``
+    turns away from it while still searching, and a small wall can slip out of the cone."""
+    wf = WallFollower([LEFT, RIGHT, FRONT], on(avoid=True, look_round=True))
+    run(wf, {"left": INF, "right": INF, "front": INF}, steps=5)
+    command = run(wf, {"left": 0.3, "right": INF, "front": INF}, 5 * DT)
+    assert wf.state.tracked == "left" and command == Command(0.0, -P.angular)
+    plain = WallFollower([LEFT, RIGHT, FRONT], on(avoid=True))
+    plain.step(0.0, {"left": 0.3, "right": INF, "front": INF})
+    assert plain.state.mode is Mode.SEARCHING and plain.state.behaviour == "avoid"
+
+
+@pytest.mark.parametrize("look", [True, False])
+def test_look_round_finds_the_small_inner_d_behind_the_robot(look):
+    """maps/d_small.yaml, a start beside the 1 m inner D facing away from it, the outer D at
+    the edge of range on the left: with ``look_round`` the extended robot takes the inner D
+    and holds it (``hold_wall``); without, it takes the outer D and holds that."""
+    from common.maps import load_map
+    from common.messages import Pose
+    from robot.pilot import Pilot
+    from server.engine import World
+
+    description = load_description("common/descriptions/front_sonar.yaml")
+    world = World(load_map("maps/d_small.yaml"), cmd_timeout=None)
+    world.spawn("me", description, pose=Pose(4.957, 9.395, 1.974))
+    pilot = Pilot(description, msgspec.structs.replace(EXTENDED, look_round=look))
+    near_inner = 0
+    while world.sim_time < 60.0:
+        readings = world.step_to_next_reading().readings
+        names = [world.sensor_name(s) for s in readings.sensor.tolist()]
+        command = pilot.step(world.sim_time, zip(names, readings.stamp.tolist(),
+                                                 readings.range.tolist()))
+        world.command("me", command.linear, command.angular)
+        x, y, _ = world.poses()[0]
+        near_inner += math.hypot(x - 6.0, y - 10.0) < 2.0
+    assert pilot.state.held_kind == ("inner" if look else "outer")
+    if look:
+        assert near_inner > 0.9 * 600  # stayed beside the inner D

@@ -28,6 +28,7 @@ leave_outer_turn: 5.0    # rad turned along an outer wall before leaving it (tow
 cross_distance: 8.0       # m: at most this far across, leaving a wall of the wrong kind
 hold_wall: false          # follow: any: keep to the kind (outer/inner) of the first wall classified
 hold_judge: 1.0           # m along the other kind before it is left for the kind held
+look_round: false         # the start, no wall within maxLimit: turn round once for one
 corner: false             # a tight swing round the corners of a small wall
 corner_linear: 0.4        # m/s, with ...
 corner_angular_tight: 0.5 # rad/s: the corner swing (a 0.8 m circle)

@@ -29,6 +29,7 @@ leave_outer_turn: 5.0
 cross_distance: 8.0
 hold_wall: true           # follow: any: keep to the kind (outer/inner) of the first wall classified
 hold_judge: 1.0           # m along the other kind before it is left for the kind held
+look_round: true          # the start, no wall within maxLimit: turn round once for one
 corner: true              # a tight swing round the corners of a small wall
 corner_linear: 0.4
 corner_angular_tight: 0.5
