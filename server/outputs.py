@@ -75,6 +75,10 @@ class RobotLink:
     def heards(self) -> list[Heard]:
         return [*self.sonars.values(), self.scan, self.odom, *self.lasers.values()]
 
+    def undeclare(self) -> None:
+        for heard in self.heards():
+            heard.undeclare()
+
 
 class Outputs:
     def __init__(self, session: zenoh.Session, prefix: str,
@@ -93,11 +97,8 @@ class Outputs:
         """Queue a robot's publishers for ``declare_pending``: declaring one costs Zenoh time
         in proportion to every entity the session holds (about 0.3 ms each at 2,000 robots),
         so a spawn's reply must not wait for them. Until they are declared the robot's
-        streams are not sent (``ready`` is False)."""
+        streams are not sent (``robot_id in outputs`` is False)."""
         self.pending[robot_id] = description  # a re-used id's old ones may still be retired
-
-    def ready(self, robot_id: str) -> bool:
-        return robot_id in self.links
 
     def has_work(self) -> bool:
         return bool(self.pending or self.retired)
@@ -120,8 +121,7 @@ class Outputs:
         while self.retired and time.monotonic() < deadline:
             robot_id, link = next(iter(self.retired.items()))
             del self.retired[robot_id]
-            for heard in link.heards():
-                heard.undeclare()
+            link.undeclare()
         return failed
 
     def _declare(self, robot_id: str, description: RobotDescription) -> RobotLink:
@@ -160,8 +160,7 @@ class Outputs:
         if link is not None:
             old = self.retired.pop(robot_id, None)
             if old is not None:  # removed twice before the first was undeclared
-                for heard in old.heards():
-                    heard.undeclare()
+                old.undeclare()
             self.retired[robot_id] = link
 
     def publish(self, result: StepResult, world: World) -> None:

@@ -706,18 +706,18 @@ def test_a_spawned_robots_publishers_are_declared_later_and_undeclared_later():
     for robot_id, x in (("a", 0.0), ("broken", 3.0)):
         outputs.add_robot(robot_id, description)
         world.spawn(robot_id, description, pose=Pose(x, 0.0, 0.0))
-    assert declared == [] and outputs.has_work() and not outputs.ready("a")
+    assert declared == [] and outputs.has_work() and "a" not in outputs
     outputs.publish(world.step(world.tick_dt), world)
     assert session.sent == []  # no streams before the publishers exist
     assert outputs.declare_pending(math.inf) == ["broken"]
-    assert outputs.ready("a") and not outputs.has_work()
+    assert "a" in outputs and not outputs.has_work()
     assert sorted(declared) == ["wallsim/robots/a/odom", "wallsim/robots/a/sonar/front",
                                 "wallsim/robots/a/sonars"]
     outputs.publish(world.step_to_next_reading(), world)
     assert {key for key, _ in session.sent} == {"wallsim/robots/a/sonar/front",
                                                 "wallsim/robots/a/sonars"}
     outputs.remove_robot("a")
-    assert undeclared == [] and not outputs.ready("a") and outputs.has_work()
+    assert undeclared == [] and "a" not in outputs and outputs.has_work()
     assert outputs.declare_pending(math.inf) == []
     assert set(undeclared) == set(declared) and not outputs.has_work()
 
