@@ -36,6 +36,7 @@ from common.maps import load_map
 from common.messages import Collision, Pose, ServerStats, ServerStatus, decode
 from common.processes import PROJECT_ROOT, free_endpoint, start_wallsim, stop, stop_all
 from common.session import make_config, open_session, wait_for_status
+from lab.episodes import readings_by_robot
 from robot.controller import load_params
 from robot.pilot import Pilot
 from server.engine import World
@@ -280,13 +281,8 @@ def replay_collisions(map_path: Path, schedule: list[tuple[float, str, Pose]],
             continue
         result = world.step_to_next_reading()
         bumps += sum(start < event.stamp <= end for event in result.collisions)
-        readings = result.readings
-        by_robot: dict[int, list] = {}
-        for row, s, stamp, value in zip(readings.robot.tolist(), readings.sensor.tolist(),
-                                        readings.stamp.tolist(), readings.range.tolist()):
-            by_robot.setdefault(row, []).append((world.sensor_name(s), stamp, value))
         rows, linear, angular = [], [], []
-        for row, ticks in by_robot.items():
+        for row, ticks in readings_by_robot(world, result).items():
             command = pilots[world.robot_id(row)].step(result.sim_time, ticks)
             rows.append(row)
             linear.append(command.linear)

@@ -116,18 +116,9 @@ def run_inproc_robots(spec: EpisodeSpec, world_map, description: RobotDescriptio
             record.t.append(result.sim_time)
             record.xy.append((float(x), float(y)))
             record.heading.append(float(theta))
-        readings = result.readings
-        if not len(readings) and not len(result.scans):
+        if not len(result.readings) and not len(result.scans):
             continue  # every sonar silent: the robot client has nothing to answer
-        names = map(world.sensor_name, readings.sensor.tolist())
-        each: dict[int, list] = {}  # robot row -> its readings (none: nothing to answer)
-        for row, name, stamp, value in zip(readings.robot.tolist(), names,
-                                           readings.stamp.tolist(), readings.range.tolist()):
-            each.setdefault(row, []).append((name, stamp, value))
-        for row, sectors in _sector_readings(world, result.scans).items():
-            if sectors:  # its lasers' sectors (opt-in), after its sonars
-                each.setdefault(row, []).extend(sectors)
-        for row, robot_readings in each.items():
+        for row, robot_readings in readings_by_robot(world, result).items():
             robot_id = world.robot_id(row)
             command = pilots[robot_id].step(result.sim_time, robot_readings)
             world.command(robot_id, command.linear, command.angular)
@@ -161,6 +152,21 @@ def _spawn_apart(world: World, robot_id: str, description, spec: EpisodeSpec, k:
 
 PLACEMENT_ATTEMPTS = 50
 MAX_ROBOTS = 1000  # seeds of robot k's further attempts stay clear of the other robots'
+
+
+def readings_by_robot(world: World, result) -> dict[int, list]:
+    """A step's readings as each robot's client gets them: robot row -> [(sensor name,
+    stamp, range)], its sonars then its lasers' sectors (none: nothing to answer)."""
+    readings = result.readings
+    names = map(world.sensor_name, readings.sensor.tolist())
+    each: dict[int, list] = {}
+    for row, name, stamp, value in zip(readings.robot.tolist(), names,
+                                       readings.stamp.tolist(), readings.range.tolist()):
+        each.setdefault(row, []).append((name, stamp, value))
+    for row, sectors in _sector_readings(world, result.scans).items():
+        if sectors:  # its lasers' sectors (opt-in), after its sonars
+            each.setdefault(row, []).extend(sectors)
+    return each
 
 
 def _sector_readings(world: World, scans) -> dict[int, list]:
