@@ -9,6 +9,12 @@ from collections import Counter
 
 
 def setup_logging(level: int = logging.INFO) -> None:
+    # What the format does not show is not gathered (the logging HOWTO's "Optimization"):
+    # a spawn storm logs a line per body, and each record's cost is on the request's path.
+    logging._srcfile = None
+    logging.logThreads = logging.logProcesses = logging.logMultiprocessing = False
+    if hasattr(logging, "logAsyncioTasks"):
+        logging.logAsyncioTasks = False
     logging.basicConfig(level=level, stream=sys.stderr,
                         format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
 

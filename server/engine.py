@@ -33,6 +33,7 @@ import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+import msgspec
 import numpy as np
 
 from common.messages import Pose, Region, RobotDescription, SensorDescription
@@ -45,6 +46,8 @@ from server.lasers import LaserTable, Scans, check_lasers
 if TYPE_CHECKING:
     from common.maps import WorldMap
 
+BODY_CACHE = 64  # distinct descriptions whose checked body is kept
+_ENCODER = msgspec.msgpack.Encoder()
 PLACEMENT_TRIES = 50  # the paper's rule: 50 random tries, then the map's default pose
 MAX_RAYS = 1024       # rays in one sonar cone
 MAX_BATCH = 1_000_000  # ticks in one batch (a step of more ticks takes several)
@@ -169,9 +172,12 @@ def ray_offsets(sensor: SensorDescription) -> np.ndarray:
 
 def _finite(*values) -> bool:
     try:
-        return all(math.isfinite(v) for v in values)
+        for v in values:
+            if not math.isfinite(v):
+                return False
     except TypeError:
         return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -187,6 +193,8 @@ class _Body:
     extra: np.ndarray    # (k,) bool: range noise beyond noise_std (server/faults.py)
     periods: np.ndarray  # (k,)
     cones: list          # (field_of_view, rays) per sensor
+    noisy_sensors: int = 0  # sensors with noise_std > 0
+    extra_noisy: int = 0    # sensors with noise beyond noise_std
 
 
 def check_body(description: RobotDescription) -> _Body:
@@ -235,17 +243,24 @@ def check_body(description: RobotDescription) -> _Body:
                              f"field_of_view {s.field_of_view!r})")
         cones.append((float(s.field_of_view), int(s.rays)))
     sensors = description.sensors
-    return _Body(
+    noise_std = np.array([s.noise_std for s in sensors], float)
+    extra = np.array([noise_of(s) != NO_NOISE for s in sensors], bool)
+    body = _Body(
         radius=float(description.radius),
         limits=(float(limits.linear), float(limits.angular)),
         noisy=bool(noise.linear or noise.angular),
         mounts=np.array([[s.pose.x, s.pose.y, s.pose.theta] for s in sensors],
                         float).reshape(-1, 3),
         ranges=np.array([[s.min_range, s.max_range] for s in sensors], float).reshape(-1, 2),
-        noise=np.array([s.noise_std for s in sensors], float),
-        extra=np.array([noise_of(s) != NO_NOISE for s in sensors], bool),
+        noise=noise_std,
+        extra=extra,
         periods=np.array([1.0 / s.rate for s in sensors], float),
-        cones=cones)
+        cones=cones,
+        noisy_sensors=int((noise_std > 0).sum()),
+        extra_noisy=int(extra.sum()))
+    for array in (body.mounts, body.ranges, body.noise, body.extra, body.periods):
+        array.flags.writeable = False  # shared by every spawn of the same description
+    return body
 
 
 class _Cones:
@@ -407,6 +422,7 @@ class World:
             cell *= 2
         nx, ny = max(1, math.ceil((xmax - xmin) / cell)), max(1, math.ceil((ymax - ymin) / cell))
         self._rgrid = np.array([xmin, ymin, cell, nx, ny], dtype=float)
+        self._bodies: dict[bytes, _Body] = {}  # checked descriptions by value (_checked_body)
         self.reset(seed)
 
     def reset(self, seed: int | None = None) -> None:
@@ -537,8 +553,7 @@ class World:
         a refused spawn (ValueError, PlacementError) leaves the world as it was."""
         if robot_id in self._index:
             raise PlacementError(f"duplicate robot id {robot_id!r}")
-        body = check_body(description)
-        check_lasers(description)
+        body = self._checked_body(description)
         state = self._rng.bit_generator.state
         try:
             seed = int(self._rng.integers(2**63)) if seed is None else seed
@@ -550,6 +565,23 @@ class World:
         if description.lasers:  # a new laser scans on the next tick, as a new sonar reads
             self._lasers.add(self._n - 1, description, self.sim_time + self.tick_dt)
         return placement
+
+    def _checked_body(self, description: RobotDescription) -> _Body:
+        """``check_body`` (and ``check_lasers``), remembered by the description's value: a
+        fleet or a storm spawns the same description again and again."""
+        try:
+            key = _ENCODER.encode(description)
+        except (TypeError, ValueError, OverflowError):  # not wire-shaped: check it afresh
+            key = None
+        body = self._bodies.get(key) if key is not None else None
+        if body is None:
+            body = check_body(description)
+            check_lasers(description)
+            if key is not None:
+                if len(self._bodies) >= BODY_CACHE:
+                    self._bodies.clear()
+                self._bodies[key] = body
+        return body
 
     def _placement(self, radius: float, pose: Pose | None, region: Region | None,
                    seed: int) -> Placement:
@@ -714,11 +746,12 @@ class World:
         self._n, self._ns = row + 1, first + k
         self._next_serial += 1
         self._n_noisy += body.noisy
-        self._n_noisy_sensors += int((body.noise > 0).sum())
-        self._n_extra_noise += int(body.extra.sum())
+        self._n_noisy_sensors += body.noisy_sensors
+        self._n_extra_noise += body.extra_noisy
         self._next_due = None
         self._r_max = max(self._r_max, body.radius)
-        self._rclear[near] = np.minimum(self._rclear[near], gaps)
+        if len(near):
+            self._rclear[near] = np.minimum(self._rclear[near], gaps)
 
     def _unregister(self, robot_id: str, row: int, first: int, counters: tuple,
                     near: np.ndarray, before: np.ndarray) -> None:
@@ -990,6 +1023,8 @@ class World:
     # ------------------------------------------------------------------ sensing
     def _silent_at(self, robot_id: str, sensor: str, spawn_time: float) -> float:
         """Simulated time from which a fault silences this sensor (+inf: never)."""
+        if not self.faults:
+            return math.inf
         afters = [f.after for f in self.faults
                   if f.kind == "silent" and f.applies_to(robot_id, sensor)]
         return spawn_time + min(afters) if afters else math.inf

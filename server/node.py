@@ -71,6 +71,7 @@ MAX_REQUEST_ID = 64  # characters in SpawnRequest.request_id
 BATCH = "batch"  # the command queue's tag for a fleet's CommandBatch
 LATE_COMMANDS = 2.0  # wall s after a delete during which its robot's commands are dropped quietly
 CHANGE_BUDGET = 0.004  # wall s of world changes per go (at least one change a go)
+CHANGE_QUIET = 0.02  # wall s without new world changes before streams are declared
 CHANGE_STARVATION = 0.1  # wall s: a clock that is behind still makes one change this often
 COMMAND_BUDGET = 0.005   # wall s of cmd_vel handling per loop turn (the rest waits its turn)
 MAX_QUEUED_COMMANDS = 65536  # cmd_vel waiting at most; more are dropped, counted (overflow)
@@ -105,6 +106,7 @@ class ServerNode:
         self.changes: deque = deque()  # (function, args): world changes waiting their turn
         self._last_change = 0.0
         self._last_declared = 0.0
+        self.requested = 0.0  # when the last world change was queued (Requests.poll)
         # lockstep must lose nothing (a lost reading stalls a tick); otherwise, the newest wins
         congestion = (zenoh.CongestionControl.BLOCK if options.lockstep
                       else zenoh.CongestionControl.DROP)
@@ -177,7 +179,7 @@ class ServerNode:
                     wait = (world.sim_time + tick - target) / rtf
                     if self.changes:  # replies first, then the new robots' streams
                         self.apply_changes(now + min(wait, CHANGE_BUDGET))
-                    elif self.outputs.has_work():
+                    elif self.streams_due(now):
                         self.declare_streams(now + min(wait, CHANGE_BUDGET))
                     else:  # idle until the next tick, but a command is applied on arrival
                         self._wait_for_input(min(wait, 0.005))
@@ -310,6 +312,13 @@ class ServerNode:
                 break
         self._last_change = time.monotonic()
         return done
+
+    def streams_due(self, now: float) -> bool:
+        """Whether to declare the new robots' streams in this slack: once world changes
+        have stopped coming for CHANGE_QUIET (a storm's replies go first: declarations cost
+        in proportion to the session's entities), and at least every CHANGE_STARVATION."""
+        return self.outputs.has_work() and (now - self.requested > CHANGE_QUIET
+                                            or now - self._last_declared > CHANGE_STARVATION)
 
     def declare_streams(self, deadline: float) -> None:
         """Declare the new robots' publishers (and undeclare the removed ones') until

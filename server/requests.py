@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from typing import TYPE_CHECKING
 
 import msgspec
@@ -168,6 +169,7 @@ class Requests:
                                      "queued already: try again later")
                     continue
                 node.changes.append((self.answer, (query, handler, kind, asked, robot_id)))
+                node.requested = time.monotonic()
 
     def answer(self, query: zenoh.Query, handler, kind: str, key: str,
                robot_id: str | None) -> None:

@@ -513,6 +513,34 @@ def test_a_spawn_refused_at_any_step_leaves_the_world_exactly_as_it_was(monkeypa
     assert _run_after(world) == _run_after(reference)
 
 
+def test_a_description_spawned_again_is_checked_once_by_its_value(monkeypatch):
+    """A storm or a fleet spawns one description again and again: its checked body is
+    kept by value, so an equal copy costs no check, and a description changed in place is
+    checked again (and its new numbers used)."""
+    checked = []
+    original = engine_module.check_body
+
+    def counting(description):
+        checked.append(description.radius)
+        return original(description)
+
+    monkeypatch.setattr(engine_module, "check_body", counting)
+    world = World(make_map(), cmd_timeout=None, robots_interact=False)
+    description = RobotDescription(radius=0.2, sensors=[forward_sonar()])
+    world.spawn("a", description, pose=Pose(0.0, 0.0, 0.0))
+    world.spawn("b", description, pose=Pose(1.0, 0.0, 0.0))
+    world.spawn("c", msgspec.structs.replace(description), pose=Pose(2.0, 0.0, 0.0))
+    assert checked == [0.2]
+    description.radius = 0.3
+    world.spawn("d", description, pose=Pose(3.0, 0.0, 0.0))
+    assert checked == [0.2, 0.3]
+    assert world._radius[world.row("d")] == pytest.approx(0.3)
+    description.radius = math.nan  # and a bad value changed in place is refused, as ever
+    with pytest.raises(ValueError, match="radius"):
+        world.spawn("e", description, pose=Pose(4.0, 0.0, 0.0))
+    assert "e" not in world
+
+
 @pytest.mark.parametrize("bad, match", [
     (dict(sensors=[SensorDescription("s", Pose(0, 0), rate=1e-310)]), "rate"),
     (dict(sensors=[SensorDescription("s", Pose(0, 0), rate=math.inf)]), "rate"),
@@ -720,6 +748,31 @@ def test_a_spawned_robots_publishers_are_declared_later_and_undeclared_later():
     assert undeclared == [] and "a" not in outputs and outputs.has_work()
     assert outputs.declare_pending(math.inf) == []
     assert set(undeclared) == set(declared) and not outputs.has_work()
+
+
+def test_new_robots_streams_wait_for_a_pause_in_world_changes():
+    """In a storm of spawns the replies go first: the new robots' publishers (whose
+    declarations cost in proportion to the session's entities) are declared once requests
+    have stopped coming for CHANGE_QUIET, and, whatever comes, at least every
+    CHANGE_STARVATION."""
+    from types import SimpleNamespace
+
+    from server.node import CHANGE_QUIET, CHANGE_STARVATION, ServerNode
+
+    work = SimpleNamespace(has_work=lambda: True)
+    idle = SimpleNamespace(has_work=lambda: False)
+    now = 1000.0
+
+    def due(outputs, requested, declared):
+        node = SimpleNamespace(outputs=outputs, requested=now - requested,
+                               _last_declared=now - declared)
+        return ServerNode.streams_due(node, now)
+
+    assert not due(work, requested=0.001, declared=0.001)  # a request just came
+    assert not due(work, requested=CHANGE_QUIET / 2, declared=CHANGE_STARVATION / 2)
+    assert due(work, requested=CHANGE_QUIET * 1.5, declared=0.001)  # a pause
+    assert due(work, requested=0.001, declared=CHANGE_STARVATION * 1.5)  # never starved
+    assert not due(idle, requested=10.0, declared=10.0)  # nothing to declare
 
 
 @pytest.mark.system
