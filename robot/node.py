@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 
 from common import args as flags
-from common import keys
+from common import heap, keys
 from common.args import add_region_arguments, region_from_args
 from common.description import load_description
 from common.errors import WallsimError
@@ -97,6 +97,7 @@ def run(args) -> int:
             fleet = Fleet(session, description, params, options)
             try:
                 fleet.spawn_all(stop)
+                heap.freeze()  # the members are made: no full pass walks them again
                 fleet.run(stop)
             finally:
                 fleet.shutdown()

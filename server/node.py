@@ -34,7 +34,7 @@ import msgspec
 import zenoh
 
 from common import args as flags
-from common import keys, ros2, wire
+from common import heap, keys, ros2, wire
 from common.description import MAX_RATE, load_description, validate_description
 from common.errors import WallsimError
 from common.logs import RateLimitedLog, Rejections, setup_logging
@@ -107,6 +107,7 @@ class ServerNode:
         self._last_change = 0.0
         self._last_declared = 0.0
         self.requested = 0.0  # when the last world change was queued (Requests.poll)
+        self._sensed = False  # a tick has made readings (heap.freeze once more then)
         # lockstep must lose nothing (a lost reading stalls a tick); otherwise, the newest wins
         congestion = (zenoh.CongestionControl.BLOCK if options.lockstep
                       else zenoh.CongestionControl.DROP)
@@ -468,6 +469,9 @@ class ServerNode:
 
     # ------------------------------------------------------------------ outputs
     def _publish(self, result) -> None:
+        if not self._sensed and len(result.readings.robot):
+            self._sensed = True
+            heap.freeze(collect=False)  # and the kernels the first readings loaded
         self.outputs.publish(result, self.world)
         if self.ros2 is not None:
             self.ros2.publish(result, self.world)
@@ -756,6 +760,7 @@ def run(args) -> int:
                      world_map.name, len(world_map.segments), args.prefix,
                      args.realtime_factor, ", lockstep" if args.lockstep else "",
                      f", ROS 2 domain {ros2_domain}" if ros2_domain is not None else "")
+            heap.freeze()  # modules, kernels, the map: no full pass walks them again
             node.run(stop)
         finally:
             node.close()
