@@ -17,6 +17,7 @@ paper's wall follower, N robots in all, on this machine. Over a window after a w
 from __future__ import annotations
 
 import json
+import math
 import platform
 import re
 import sys
@@ -239,42 +240,54 @@ SPAWNED = re.compile(r"spawned (\S+) at \((-?[\d.]+), (-?[\d.]+), (-?[\d.]+)\)"
                      r"(?:, default pose after \d+ tries)?, sim time (-?[\d.]+) s$")
 
 
-def spawn_schedule(server_log: Path) -> list[tuple[float, str, Pose]]:
-    """Each body the server made, with its pose and the simulated time it was made at."""
-    made = []
+# ... and for the first SonarScan it sent each robot (server/outputs.py publish).
+FIRST_SCAN = re.compile(r"first sonar scan of (\S+) sent, sim time (-?[\d.]+) s$")
+
+
+def spawn_schedule(server_log: Path) -> list[tuple[float, str, Pose, float]]:
+    """Each body the server made: the simulated time it was made at, its id and pose, and
+    the simulated time of the first scan its client got (its controller's first step; inf
+    if none went out)."""
+    made, first_scan = [], {}
     for line in server_log.read_text(encoding="utf-8", errors="replace").splitlines():
         found = SPAWNED.search(line)
         if found:
             robot_id, x, y, theta, when = found.groups()
             made.append((float(when), robot_id, Pose(float(x), float(y), float(theta))))
-    return sorted(made, key=lambda entry: entry[0])
+        elif found := FIRST_SCAN.search(line):
+            first_scan.setdefault(found.group(1), float(found.group(2)))
+    return sorted(((when, robot_id, pose, first_scan.get(robot_id, math.inf))
+                   for when, robot_id, pose in made), key=lambda entry: entry[0])
 
 
-def replay_collisions(map_path: Path, schedule: list[tuple[float, str, Pose]],
+def replay_collisions(map_path: Path, schedule: list[tuple[float, str, Pose, float]],
                       start: float, end: float, jitter: float = 0.0, seed: int = 0) -> dict:
     """The run's robots again, without the wire: each body made at its pose and simulated
-    time (as the server logged them), the same controller stepped in this process and its
-    command applied at once, collisions counted over the same window of simulated time.
-    The robots' ages, the crowd and the window are the run's; only the wire is gone.
-    ``jitter``: each start moved by up to that much in x and y (seeded), for the spread."""
+    time (as the server logged them), still until the tick of the first scan its client
+    got, then the same controller stepped in this process and its command applied at
+    once; collisions counted over the same window of simulated time. The robots' ages,
+    the crowd and the window are the run's; only the wire is gone. ``jitter``: each start
+    moved by up to that much in x and y (seeded), for the spread."""
     if jitter:
         rng = np.random.default_rng(seed)
-        schedule = [(when, robot_id, Pose(pose.x + dx, pose.y + dy, pose.theta))
-                    for (when, robot_id, pose), (dx, dy)
+        schedule = [(when, robot_id, Pose(pose.x + dx, pose.y + dy, pose.theta), first)
+                    for (when, robot_id, pose, first), (dx, dy)
                     in zip(schedule, rng.uniform(-jitter, jitter, (len(schedule), 2)))]
     world = World(load_map(map_path))
     description, params = load_description(), load_params()
     pilots: dict[str, Pilot] = {}
+    first_scan: dict[str, float] = {}
     pending = deque(schedule)
     bumps = 0
     while world.sim_time < end:
         while pending and pending[0][0] <= world.sim_time + 1e-9:
-            _, robot_id, pose = pending.popleft()
+            _, robot_id, pose, first = pending.popleft()
             try:
                 world.spawn(robot_id, description, pose=pose)
             except ValueError:
                 continue  # the floor has moved on here: that pose is taken
             pilots[robot_id] = Pilot(description, params)
+            first_scan[robot_id] = first
         if not pilots:  # nothing made yet: on to the first spawn's time
             world.step(max(world.tick_dt, pending[0][0] - world.sim_time) if pending
                        else end - world.sim_time)
@@ -283,7 +296,10 @@ def replay_collisions(map_path: Path, schedule: list[tuple[float, str, Pose]],
         bumps += sum(start < event.stamp <= end for event in result.collisions)
         rows, linear, angular = [], [], []
         for row, ticks in readings_by_robot(world, result).items():
-            command = pilots[world.robot_id(row)].step(result.sim_time, ticks)
+            robot_id = world.robot_id(row)
+            if result.sim_time < first_scan[robot_id] - 1e-9:
+                continue  # its client had no scan yet: the body stands still
+            command = pilots[robot_id].step(result.sim_time, ticks)
             rows.append(row)
             linear.append(command.linear)
             angular.append(command.angular)
@@ -291,6 +307,7 @@ def replay_collisions(map_path: Path, schedule: list[tuple[float, str, Pose]],
             world.command_rows(np.array(rows), np.array(linear), np.array(angular))
     window = max(end - start, 1e-9)
     return {"collisions": bumps, "robots": len(pilots),
+            "distance_m": sum(world.distance_travelled(r) for r in world.robot_ids),
             "per_robot_hour": bumps / max(1, len(pilots)) / window * 3600}
 
 

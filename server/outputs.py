@@ -71,6 +71,8 @@ class RobotLink:
     frame: dict[str, str]  # sensor name -> its Range frame_id, made once
     odom_seq: int = 0
     lasers: dict[str, Heard] = field(default_factory=dict)  # laser name -> its scan stream
+    robot_id: str = ""
+    scan_sent: bool = False  # its first SonarScan went out (and was logged)
 
     def heards(self) -> list[Heard]:
         return [*self.sonars.values(), self.scan, self.odom, *self.lasers.values()]
@@ -146,7 +148,8 @@ class Outputs:
                 frame={s.name: f"{robot_id}/{s.name}"
                        for s in (*description.sensors, *description.lasers)},
                 lasers={laser.name: publisher(keys.scan_key(p, robot_id, laser.name))
-                        for laser in description.lasers})
+                        for laser in description.lasers},
+                robot_id=robot_id)
         except BaseException:
             for entity in declared:
                 entity.undeclare()
@@ -193,6 +196,10 @@ class Outputs:
         for link, stamp, seq, names, ranges in scans.values():
             if always or link.scan.matched:
                 link.scan.publisher.put(encode(SonarScan(stamp, seq[0], names, ranges)))
+                if not link.scan_sent:  # when its client's controller could start
+                    link.scan_sent = True
+                    log.info("first sonar scan of %s sent, sim time %.3f s", link.robot_id,
+                             stamp)
         if len(result.scans):
             self.publish_scans(result, world)
         for event in result.collisions:
