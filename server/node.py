@@ -48,6 +48,7 @@ from common.messages import (
     ServerStatus,
     SpawnRequest,
     Twist,
+    encode,
     is_finite,
 )
 from common.wire import echo
@@ -71,6 +72,7 @@ MAX_REQUEST_ID = 64  # characters in SpawnRequest.request_id
 BATCH = "batch"  # the command queue's tag for a fleet's CommandBatch
 LATE_COMMANDS = 2.0  # wall s after a delete during which its robot's commands are dropped quietly
 CHANGE_BUDGET = 0.004  # wall s of world changes per go (at least one change a go)
+VALID_DESCRIPTIONS = 64  # distinct spawn descriptions remembered as valid
 CHANGE_QUIET = 0.02  # wall s without new world changes before streams are declared
 CHANGE_STARVATION = 0.1  # wall s: a clock that is behind still makes one change this often
 COMMAND_BUDGET = 0.005   # wall s of cmd_vel handling per loop turn (the rest waits its turn)
@@ -108,6 +110,7 @@ class ServerNode:
         self._last_declared = 0.0
         self.requested = 0.0  # when the last world change was queued (Requests.poll)
         self._sensed = False  # a tick has made readings (heap.freeze once more then)
+        self._valid_descriptions: dict[bytes, None] = {}  # encoded, passed _validate
         # lockstep must lose nothing (a lost reading stalls a tick); otherwise, the newest wins
         congestion = (zenoh.CongestionControl.BLOCK if options.lockstep
                       else zenoh.CongestionControl.DROP)
@@ -575,8 +578,7 @@ class ServerNode:
                              "'-', '.', at most 64, not 'spawn', 'delete' or 'move'")
         description = request.description or self.default_description
         if request.description is not None:
-            validate_description(description, "description",
-                                 max_rate=1.0 / self.world.tick_dt)
+            self._validate(description)
         bounds = self.world.map.bounds
         region = request.region
         if region is not None:
@@ -612,6 +614,17 @@ class ServerNode:
         log.info("spawned %s at (%.3f, %.3f, %.3f)%s, sim time %.3f s", robot_id, pose.x,
                  pose.y, pose.theta, how, self.world.sim_time)
         return robot_id
+
+    def _validate(self, description: RobotDescription) -> None:
+        """``validate_description`` for this world, remembered by the description's value:
+        a storm or a fleet sends the same description again and again."""
+        key = encode(description)
+        if key in self._valid_descriptions:
+            return
+        validate_description(description, "description", max_rate=1.0 / self.world.tick_dt)
+        if len(self._valid_descriptions) >= VALID_DESCRIPTIONS:
+            self._valid_descriptions.clear()
+        self._valid_descriptions[key] = None
 
     def _new_robot_id(self) -> str:
         while True:  # a counter that is never reused, skipping ids taken by name

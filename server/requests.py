@@ -48,6 +48,8 @@ if TYPE_CHECKING:
 log = logging.getLogger("wallsim.server")
 
 SEED_LIMIT = 2**63
+PASSED_BYTES = 4096     # payloads this small that passed the limits are remembered...
+PASSED_PAYLOADS = 256   # ... this many at most (a storm repeats one spawn's bytes)
 MAX_PENDING = 10_000  # world changes queued at most; more are refused at once (``busy``)
 
 
@@ -115,6 +117,7 @@ class Requests:
     def __init__(self, node: ServerNode, limits: dict[str, wire.Limits]):
         self.node = node
         self.limits = limits
+        self._passed: dict[bytes, None] = {}  # small payloads that passed wire.check
         self.prefix = p = node.prefix
         session = node.session
         world = node.world
@@ -320,7 +323,12 @@ class Requests:
                 raise wire.PayloadRefused("too_large", f"payload of {len(payload)} bytes, "
                                           f"more than {limits.max_bytes}")
             data = payload.to_bytes()
-            wire.check(data, limits)
+            if data not in self._passed:
+                wire.check(data, limits)
+                if len(data) <= PASSED_BYTES:  # a storm sends the same bytes again and again
+                    if len(self._passed) >= PASSED_PAYLOADS:
+                        self._passed.clear()
+                    self._passed[data] = None
         except wire.PayloadRefused as exc:
             self._refuse(query, exc.reason, f"{echo(str(query.key_expr))}: {exc}")
             return None
