@@ -2,10 +2,10 @@
 
 2,000 spawn queries are fired at once at a server in which a `wallsim robot` follows the
 wall. While they are being served, the robot must keep getting its sonar readings, the
-clock must keep ticking and a status query must be answered; afterwards every spawn has
-its reply, and the robot still follows, with no collision. The same for 2,000 deletes.
-Nothing here is timed: what is asserted are events (readings and answers that came
-before the last reply). The storm's bodies have no sonars, so that the test exercises the
+clock must keep ticking and status queries must be answered, without waiting behind the
+world changes queued before them; afterwards every spawn has its reply, and the robot
+still follows, with no collision. The same for 2,000 deletes. Nothing here is timed: what
+is asserted are events (readings and answers that came before the last reply). The storm's bodies have no sonars, so that the test exercises the
 server's queue rather than the sensors. ``benchmarks/storm.py`` runs the same storm, with
 default robots too, and prints the figures (reply latencies, real-time factor, reading
 rate).
@@ -28,6 +28,8 @@ from support import Inbox, running_server, status, stop_process, wallsim
 P = keys.DEFAULT_PREFIX
 COUNT = 2000
 FOLLOWER = "follower"
+STATUS_EVERY = 100  # a status query after every this many world changes sent
+BEHIND = 100        # replies still to come when a status query is sent: it must overtake
 
 
 @dataclass
@@ -42,7 +44,8 @@ class Storm:
     readings: list[float] = field(default_factory=list)  # the follower's sonar readings
     clocks: list[tuple[float, float]] = field(default_factory=list)  # (arrived, sim_time)
     status_answered: float | None = None  # the status query sent right after the storm
-    statuses: list[tuple[float, float]] = field(default_factory=list)  # (sent, answered)
+    # (sent, answered, replies to the storm still to come when it was sent)
+    statuses: list[tuple[float, float, int]] = field(default_factory=list)
     done: threading.Event = field(default_factory=threading.Event)
 
     @property
@@ -71,14 +74,20 @@ def run_storm(session: zenoh.Session, requests: list[tuple[str, bytes]], watched
                     storm.done.set()
         return on_reply
 
-    def asker(sent: float):
+    def asker(sent: float, outstanding: int, last: bool = False):
         def on_status(reply: zenoh.Reply) -> None:
             if reply.ok is not None:
                 decode(reply.ok.payload.to_bytes(), ServerStatus)
-                storm.statuses.append((sent, time.monotonic()))
-                if storm.status_answered is None:
+                storm.statuses.append((sent, time.monotonic(), outstanding))
+                if last and storm.status_answered is None:
                     storm.status_answered = storm.statuses[-1][1]
         return on_status
+
+    def ask_status(sent_so_far: int, last: bool = False) -> None:
+        with lock:
+            outstanding = sent_so_far - len(storm.replies)
+        session.get(keys.status_key(P), asker(time.monotonic(), outstanding, last),
+                    timeout=timeout)
 
     sonar = session.declare_subscriber(keys.sonar_key(P, watched, "*"),
                                        lambda _: storm.readings.append(time.monotonic()))
@@ -86,13 +95,16 @@ def run_storm(session: zenoh.Session, requests: list[tuple[str, bytes]], watched
         (time.monotonic(), decode(s.payload.to_bytes(), Clock).sim_time)))
     try:
         storm.fired = time.monotonic()
-        for key, payload in requests:
+        for i, (key, payload) in enumerate(requests, 1):
             session.get(key, replied(time.monotonic()), payload=payload, timeout=timeout)
+            if i % STATUS_EVERY == 0 and i < len(requests):
+                ask_status(i)
         storm.sent = time.monotonic()
-        while not storm.done.is_set():  # a status query every 0.1 s until the last reply
-            session.get(keys.status_key(P), asker(time.monotonic()), timeout=timeout)
-            if storm.done.wait(0.1) or time.monotonic() > storm.sent + timeout:
+        ask_status(len(requests), last=True)
+        while not storm.done.wait(0.1):  # a status query every 0.1 s until the last reply
+            if time.monotonic() > storm.sent + timeout:
                 break
+            ask_status(len(requests))
     finally:
         sonar.undeclare()
         clock.undeclare()
@@ -128,10 +140,14 @@ def test_a_storm_of_spawns_and_deletes_never_stalls_the_clock(tmp_path):
                 storm = run_storm(session, requests, FOLLOWER, timeout=300)
                 assert storm.done.is_set(), f"{len(storm.replies)} of {COUNT} {name} replies"
                 assert all(ok for _, ok in storm.replies), f"a {name} was refused"
-                # while the storm was served, the world went on
-                assert storm.status_answered is not None, "the status query got no answer"
-                assert storm.status_answered < storm.last_reply, \
-                    "the status query waited for the whole storm"
+                # while the storm was served, the world went on: a status query sent with
+                # many replies still to come overtook them (one sent when the server had
+                # caught up may come after the last: there is nothing left to overtake)
+                assert storm.statuses, "no status query got an answer"
+                behind = [answered for _, answered, outstanding in storm.statuses
+                          if outstanding >= BEHIND]
+                assert all(answered < storm.last_reply for answered in behind), \
+                    "a status query waited for the whole storm"
                 assert storm.during(storm.readings), "no reading during the storm"
                 assert storm.during([t for t, _ in storm.clocks]), "no clock during the storm"
                 print(f"{name} storm: {report(storm)}")
@@ -158,7 +174,7 @@ def report(storm: Storm) -> str:
     gaps = [b - a for a, b in zip(storm.during(storm.readings),
                                   storm.during(storm.readings)[1:])]
     status = (storm.status_answered - storm.sent) if storm.status_answered else float("nan")
-    statuses = sorted(answered - sent for sent, answered in storm.statuses)
+    statuses = sorted(answered - sent for sent, answered, _ in storm.statuses)
     return (f"{storm.count} queries sent in {storm.sent - storm.fired:.2f} s; each reply "
             f"after its own query p50 {pct(0.5, waits) * 1000:.0f} ms, p99 "
             f"{pct(0.99, waits) * 1000:.0f} ms; after the first query p50 {pct(0.5):.2f} s, "
