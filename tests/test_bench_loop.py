@@ -17,7 +17,9 @@ P = keys.DEFAULT_PREFIX
 
 @pytest.mark.system
 def test_the_spawn_schedule_reads_each_body_the_server_logged(tmp_path):
-    with running_server(tmp_path, "d.yaml") as (_, _, session):
+    # --orphan-grace 0: these bodies have no client (no token), and must stay
+    with running_server(tmp_path, "d.yaml", "--orphan-grace", "0") as (_, _, session):
+        scans = Inbox(session, keys.sonars_key(P, "a"), SonarScan)  # only a is listened to
         made = {}
         for robot_id in ("a", "b"):
             # a cold numba cache compiles the kernels at the first spawn: give it time
@@ -25,8 +27,7 @@ def test_the_spawn_schedule_reads_each_body_the_server_logged(tmp_path):
                                SpawnRequest(robot_id, None, None, None, 7), timeout=60)
             assert kind == "ok", data
             made[robot_id] = decode(data, Spawned).pose
-        scans = Inbox(session, keys.sonars_key(P, "a"), SonarScan)  # only a is listened to
-        _, first = scans.next(timeout=30)
+        _, first = scans.next(timeout=60)  # a cold cache compiles the sonar kernels too
     schedule = spawn_schedule(tmp_path / "server.log")
     assert [robot_id for _, robot_id, _, _ in schedule] == ["a", "b"]
     starts = {robot_id: first_scan for _, robot_id, _, first_scan in schedule}
