@@ -323,9 +323,10 @@ class Requests:
                 raise wire.PayloadRefused("too_large", f"payload of {len(payload)} bytes, "
                                           f"more than {limits.max_bytes}")
             data = payload.to_bytes()
-            if data not in self._passed:
+            small = len(data) <= PASSED_BYTES
+            if not (small and data in self._passed):
                 wire.check(data, limits)
-                if len(data) <= PASSED_BYTES:  # a storm sends the same bytes again and again
+                if small:  # a storm sends the same bytes again and again
                     if len(self._passed) >= PASSED_PAYLOADS:
                         self._passed.clear()
                     self._passed[data] = None
