@@ -59,6 +59,10 @@ SPAWN_RETRY_PAUSE = 0.5     # wall s between spawn queries nobody answered
 RESPAWN_QUERY_TIMEOUT = 5.0
 DELETE_TIMEOUT = 1.0        # wall s for the deletes at exit, all members together
 HOUSEKEEPING = 0.1          # wall s between checks for silent members
+# A member still silent after its body was found present waits twice as long before it asks
+# again, up to this: streams not declared yet, or a server too busy to send them, are not
+# a lost body, and 2,000 silent members asking every 3 s were half a fleet's time.
+PROBE_BACKOFF_MAX = 30.0    # wall s
 # A few robots send each command at once (express: the lowest latency, what a lockstep run
 # waits on); a bigger fleet lets Zenoh batch them: an express put cost 17 us against 3 us,
 # and 250 robots' express puts were most of a fleet process's time.
@@ -96,6 +100,7 @@ class Member:
         self.last_state: RobotState | None = None
         self.last_state_time = -math.inf
         self.asking = False                 # a spawn query is out
+        self.present_probes = 0  # probes that found the body while it stayed silent
         self.unanswered = False  # a spawn went unanswered: the server may have made it late
 
     def forget(self) -> None:
@@ -316,9 +321,11 @@ class Fleet:
                 return
             member.latest.update(readings)
             member.heard = time.monotonic()
+            member.present_probes = 0
             self._pending.add(member.index)
         elif kind == "present":
             member.asking = False
+            member.present_probes += 1
             if member.unanswered:  # the re-spawn was made after all; its reply came late
                 member.unanswered = False
                 member.forget()
@@ -331,6 +338,7 @@ class Fleet:
         elif kind == "spawned":
             member.asking = False
             member.unanswered = False
+            member.present_probes = 0
             spawned = decode(data, Spawned)
             member.forget()
             log.info("%s: the server had lost the body: spawned again at "
@@ -391,10 +399,15 @@ class Fleet:
         return {name: Range(stamp, -1, "", 0, 0.0, 0.0, 0.0, value)
                 for name, stamp, value in sector_readings(laser, scan.stamp, ranges)}
 
+    def _patience(self, member: Member) -> float:
+        """Wall s of silence before a member asks whether its body is still there."""
+        first = self.options.respawn_after
+        return min(first * 2 ** min(member.present_probes, 16), max(first, PROBE_BACKOFF_MAX))
+
     def _housekeeping(self, now: float) -> None:
         for member in self.members:
             if (member.robot_id is not None and not member.asking
-                    and now - member.heard > self.options.respawn_after):
+                    and now - member.heard > self._patience(member)):
                 member.heard = now
                 try:
                     self._probe(member)

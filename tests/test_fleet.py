@@ -171,6 +171,41 @@ def test_a_fleet_stopped_mid_spawn_deletes_the_body_it_had_not_heard_of():
         session.close()
 
 
+def test_a_silent_member_whose_body_is_there_asks_less_and_less_often():
+    """Silence with the body present (streams not declared yet, a busy server) is not a
+    lost body: each probe that finds it doubles the wait before the next, up to
+    PROBE_BACKOFF_MAX; a reading brings the member back to respawn_after."""
+    import robot.fleet as fleet_module
+    from common.description import load_description
+    from common.messages import SonarScan, encode
+    from common.session import make_config
+
+    description = load_description()
+    session = zenoh.open(make_config("peer"))
+    try:
+        fleet = fleet_module.Fleet(session, description, None,
+                                   fleet_module.FleetOptions(respawn_after=3.0))
+        member = fleet.members[0]
+        member.robot_id, member.heard = "robot0", 0.0
+        probes = []
+        fleet._probe = lambda m: probes.append(now)
+        for turn in range(1, 2001):  # the clock the housekeeping reads: 0.1 s a turn
+            now = turn / 10
+            fleet._housekeeping(now)
+            if probes and probes[-1] == now:  # the server: the body is there
+                fleet._handle("present", member, b"")
+        waits = [round(b - a, 1) for a, b in zip([0.0, *probes], probes)]
+        # each a turn after its patience ran out: 3, 6, 12, 24, then 30 s for ever
+        assert waits[:5] == pytest.approx([3.0, 6.0, 12.0, 24.0, 30.0], abs=0.15)
+        assert len(waits) > 8 and waits[5:] == pytest.approx([30.0] * len(waits[5:]), abs=0.15)
+        scan = encode(SonarScan(1.0, 0, [s.name for s in description.sensors],
+                                [1.0] * len(description.sensors)))
+        fleet._handle("scan", member, (keys.sonars_key(P, "robot0"), scan))
+        assert fleet._patience(member) == 3.0  # heard again: back to respawn_after
+    finally:
+        session.close()
+
+
 @pytest.mark.parametrize("argv, needle", [
     (("--count", "0"), "--count"),
     (("--count", "2", "--id", "solo"), "--id"),
