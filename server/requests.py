@@ -117,7 +117,8 @@ class Requests:
     def __init__(self, node: ServerNode, limits: dict[str, wire.Limits]):
         self.node = node
         self.limits = limits
-        self._passed: dict[bytes, None] = {}  # small payloads that passed wire.check
+        # small payloads that passed wire.check, by kind (each kind has its own limits)
+        self._passed: dict[tuple[str, bytes], None] = {}
         self.prefix = p = node.prefix
         session = node.session
         world = node.world
@@ -324,12 +325,12 @@ class Requests:
                                           f"more than {limits.max_bytes}")
             data = payload.to_bytes()
             small = len(data) <= PASSED_BYTES
-            if not (small and data in self._passed):
+            if not (small and (kind, data) in self._passed):
                 wire.check(data, limits)
                 if small:  # a storm sends the same bytes again and again
                     if len(self._passed) >= PASSED_PAYLOADS:
                         self._passed.clear()
-                    self._passed[data] = None
+                    self._passed[kind, data] = None
         except wire.PayloadRefused as exc:
             self._refuse(query, exc.reason, f"{echo(str(query.key_expr))}: {exc}")
             return None

@@ -93,3 +93,18 @@ def test_a_payload_passes_the_decoding_limits_once_and_a_bomb_never(node, monkey
         assert "deep" in query.errors[0]
     assert checked == [good, bomb, bomb]
     assert node.rejected.counts["too_deep"] == 2
+
+
+def test_a_payload_that_passed_one_kinds_limits_is_checked_again_for_another(node):
+    """Each key has its own limits: bytes remembered as within a spawn's are checked again
+    as a move's, and refused there if they are over its limits."""
+    requests = node.requests
+    wide = dict(requests.limits)
+    wide["move"] = wire.Limits(max_bytes=wide["spawn"].max_bytes, max_depth=1,
+                               max_length=wide["spawn"].max_length)
+    requests.limits = wide
+    good = encode(SpawnRequest(description=load_description()))  # nested 3 deep and more
+    assert requests._payload(_Query(good), "spawn") == good
+    query = _Query(good)
+    assert requests._payload(query, "move") is None
+    assert "deep" in query.errors[0]
