@@ -69,10 +69,10 @@ log = logging.getLogger("wallsim.server")
 
 MAX_CATCH_UP = 0.25  # s of simulated time: further behind than this, the clock re-anchors
 MAX_REQUEST_ID = 64  # characters in SpawnRequest.request_id
+VALID_DESCRIPTIONS = 64  # distinct spawn descriptions remembered as valid (_validate)
 BATCH = "batch"  # the command queue's tag for a fleet's CommandBatch
 LATE_COMMANDS = 2.0  # wall s after a delete during which its robot's commands are dropped quietly
 CHANGE_BUDGET = 0.004  # wall s of world changes per go (at least one change a go)
-VALID_DESCRIPTIONS = 64  # distinct spawn descriptions remembered as valid
 CHANGE_QUIET = 0.02  # wall s without new world changes before streams are declared
 CHANGE_STARVATION = 0.1  # wall s: a clock that is behind still makes one change this often
 COMMAND_BUDGET = 0.005   # wall s of cmd_vel handling per loop turn (the rest waits its turn)
