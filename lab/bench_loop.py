@@ -46,8 +46,12 @@ P = keys.DEFAULT_PREFIX
 FIELD = PROJECT_ROOT / "maps" / "field.yaml"
 DD = PROJECT_ROOT / "maps" / "dd.yaml"
 GOALS = {"realtime_factor": 0.99, "latency_p99_ms": 20.0, "commands_lost": 0}
-REPLAYS = 4            # in-process replays of the run's spawns: as logged, then jittered
+REPLAYS = 8            # in-process replays of the run's spawns: as logged, then jittered
 REPLAY_JITTER = 0.001  # m: each replayed start moved by up to this much
+# Student's t, one-sided 99 %, by degrees of freedom: the bound on one more run drawn like
+# the replays (a prediction interval), so that a wire adding no bumps fails 1 run in 100
+T99 = {1: 31.821, 2: 6.965, 3: 4.541, 4: 3.747, 5: 3.365, 6: 3.143, 7: 2.998, 8: 2.896,
+       9: 2.821, 10: 2.764, 11: 2.718, 12: 2.681, 13: 2.650, 14: 2.624, 15: 2.602}
 
 _ECHO = """
 import json, sys, zenoh
@@ -205,7 +209,7 @@ def bench(robots: int, fleets: int, seconds: float, warmup: float, map_path: Pat
     replays = [replay_collisions(map_path, schedule, start, end, jitter=k and REPLAY_JITTER,
                                  seed=k) for k in range(REPLAYS)]
     counts = [r["collisions"] for r in replays]
-    bound = float(np.mean(counts) + 2 * np.std(counts, ddof=1)) if REPLAYS > 1 else counts[0]
+    bound = collision_bound(counts)
     figures["collisions"] = {"over_zenoh": over_zenoh, "in_process": counts,
                              "in_process_bound": bound, "robots": robots,
                              "replayed": replays[0]["robots"],
@@ -218,6 +222,18 @@ def bench(robots: int, fleets: int, seconds: float, warmup: float, map_path: Pat
         "commands_lost": figures["commands_lost"] <= GOALS["commands_lost"],
         "collisions": over_zenoh <= bound}
     return figures
+
+
+def collision_bound(counts: list[int]) -> float:
+    """The most collisions one more run drawn like these replays would show, at 99 %
+    (one-sided): mean + t * sd * sqrt(1 + 1/n). A crowd of 1,000 is chaotic, so the run over
+    the wire is one more draw; only a wire that adds bumps goes above this, but for 1 run
+    in 100."""
+    n = len(counts)
+    if n < 2:
+        return float(counts[0]) if counts else 0.0
+    spread = float(np.std(counts, ddof=1)) * math.sqrt(1 + 1 / n)
+    return float(np.mean(counts)) + T99[min(n - 1, max(T99))] * spread
 
 
 def _status(session) -> ServerStatus:
@@ -341,7 +357,8 @@ def table(report: dict) -> str:
         f"{bumps['over_zenoh']} / {', '.join(map(str, bumps['in_process']))} "
         f"({report['collisions_per_robot_hour']:.1f} / "
         f"{report['inproc_collisions_per_robot_hour']:.1f} per robot-hour) | the wire adds "
-        f"none (at most the replays' mean + 2 sd, {bumps['in_process_bound']:.0f}): "
+        f"none (at most one more draw like the replays, 99 %: "
+        f"{bumps['in_process_bound']:.0f}): "
         f"{met(goals['collisions'])} |",
     ]
     return "\n".join(rows)

@@ -10,7 +10,7 @@ from support import MAPS, Inbox, query, running_server
 
 from common import keys
 from common.messages import Pose, SonarScan, Spawned, SpawnRequest, decode
-from lab.bench_loop import replay_collisions, spawn_schedule
+from lab.bench_loop import REPLAYS, collision_bound, replay_collisions, spawn_schedule
 
 P = keys.DEFAULT_PREFIX
 
@@ -72,3 +72,20 @@ def test_the_replay_keeps_a_body_still_until_its_client_got_its_first_scan():
     assert travelled(math.inf, 4.0) == 0.0
     assert travelled(3.0, 2.9) == 0.0
     assert 0.0 < travelled(3.0, 4.0) < travelled(0.0, 4.0)
+
+
+def test_the_collision_bound_is_a_99_percent_prediction_interval():
+    """One more run drawn like the replays is above the bound 1 time in 100 (the wire adds
+    no bumps); with the replays' spread of the bench (sd 5-8 % of the count), a run with
+    30 % more bumps is caught most times and one with 50 % more nearly always."""
+    import numpy as np
+
+    assert collision_bound([10, 12, 14, 16]) == pytest.approx(
+        13 + 4.541 * np.std([10, 12, 14, 16], ddof=1) * math.sqrt(1.25))
+    assert collision_bound([7]) == 7.0
+    rng = np.random.default_rng(5)
+    draws = rng.normal(800, 60, (4000, REPLAYS + 1))
+    bounds = np.array([collision_bound(list(row[:-1])) for row in draws])
+    assert 0.004 < np.mean(draws[:, -1] > bounds) < 0.02
+    assert np.mean(draws[:, -1] * 1.3 > bounds) > 0.6
+    assert np.mean(draws[:, -1] * 1.5 > bounds) > 0.95
