@@ -211,6 +211,7 @@ class Frames:
                 raise TimeoutError(f"the viewer never answered on 127.0.0.1:{port}")
             time.sleep(0.2)  # polling a port that is not open yet: nothing to await
         self.last: dict | None = None
+        self.map: dict | None = None
 
     def next(self) -> dict:
         event = None
@@ -224,6 +225,8 @@ class Frames:
             elif line.startswith(b"data:") and event == b"frame":
                 self.last = json.loads(line[5:])
                 return self.last
+            elif line.startswith(b"data:") and event == b"map":
+                self.map = json.loads(line[5:])  # the viewer knows the map from here on
             elif not line:
                 event = None
 
@@ -314,8 +317,9 @@ def test_the_compose_demo_runs_scales_survives_a_server_crash_and_comes_down_cle
     demo.up()
     frames = Frames(demo.port)
     try:
-        first = frames.until(lambda f: f["server"] and f["robot_count"] == 2, 120,
-                             "the server and both robots in the viewer")
+        first = frames.until(lambda f: f["server"] and f["robot_count"] == 2
+                             and frames.map is not None, 120,
+                             "the server, its map and both robots in the viewer")
         assert b"<html" in get(demo.port, "/").lower()  # the page ships in the wheel
         segments = np.array(get_json(demo.port, "/api/map")["segments"], dtype=float)
         assert len(segments) > 0
@@ -399,8 +403,9 @@ def test_the_secure_profile_runs_and_refuses_a_robot_with_a_foreign_certificate(
     try:
         demo.up()
         frames = Frames(demo.port)
-        first = frames.until(lambda f: f["server"] and ids(f) == {"robot1", "robot2"}, 120,
-                             "the server, robot1 and robot2 in the viewer")
+        first = frames.until(lambda f: f["server"] and ids(f) == {"robot1", "robot2"}
+                             and frames.map is not None, 120,
+                             "the server, its map, robot1 and robot2 in the viewer")
         segments = np.array(get_json(demo.port, "/api/map")["segments"], dtype=float)
         assert_following(frames, ids(first), segments, seconds=10.0)
         status = demo.status("/secure/viewer.json5")
