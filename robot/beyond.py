@@ -216,7 +216,14 @@ class Leave(Beyond):
             return None
         if kind == "outer" and abs(state.turned) < p.leave_outer_turn:
             return None  # most of a loop first, so that its middle is inside
-        sx, sy, total = state.path_sum
+        return self._leave(percept, kind, state.path_sum)
+
+    def _leave(self, percept: Percept, kind: str, path_sum) -> Proposal:
+        """Leave a wall of ``kind``: turn towards the middle of the path ``path_sum`` ran
+        round (from an outer wall; away from it from an inner one), then cross. With no path
+        yet, the middle is taken to lie away from the tracked wall."""
+        state = percept.state
+        sx, sy, total = path_sum
         middle = math.atan2(sy / total - state.y, sx / total - state.x) if total > 0 \
             else state.heading - percept.towards_wall * math.pi / 2
         if kind == "inner":  # away from the middle
@@ -258,16 +265,9 @@ class Leave(Beyond):
         return self._back(percept, kind)
 
     def _back(self, percept: Percept, kind: str) -> Proposal:
-        """Leave a wall of ``kind`` for the kind held: towards the middle from an outer
-        one, away from it from an inner one."""
-        state = percept.state
-        sx, sy, total = state.held_sum
-        middle = math.atan2(sy / total - state.y, sx / total - state.x)
-        if kind == "inner":  # away from the middle
-            middle += math.pi
-        state.wrong_from = None
-        return Proposal(self.name, Command(0.0, 0.0), give_up=True, task=LEAVE_TURN,
-                        target=state.heading + _wrap(middle - state.heading))
+        """Leave a wall of ``kind`` for the kind held, round the held path's middle."""
+        percept.state.wrong_from = None
+        return self._leave(percept, kind, percept.state.held_sum)
 
 
 def _holds(params: ControllerParams) -> bool:
