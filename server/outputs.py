@@ -2,14 +2,15 @@
 ``SonarScan`` with all of a tick's readings), each laser's ``LaserScan``, odometry and
 collisions, and the clock.
 
-Publishers are declared soon after a body is made, between ticks and after the world
-changes waiting (``declare_pending``: a declaration costs Zenoh time in proportion to the
-session's entities, so a storm of spawns is answered first and declared after), and
-undeclared the same way soon after it goes, so that a subscriber's matching status
-follows the world. A robot's streams start once its publishers are declared. Free-running, a stream is encoded and sent
-only while something subscribes to it (``Heard``: Zenoh tells each publisher when): a fleet
-listening to its robots' scans costs one put per robot per tick, not one per sonar. In lockstep everything is sent.
-Collisions are rare: they go out with ``session.put``, no publisher declared.
+Publishers are declared soon after a body is made, between ticks and after the world changes
+waiting (``declare_pending``: a declaration costs Zenoh time in proportion to the session's
+entities, so a storm of spawns is answered first and declared after), and undeclared the
+same way soon after it goes, so that a subscriber's matching status follows the world. A
+robot's streams start once its publishers are declared. Free-running, a stream is encoded
+and sent only while something subscribes to it (``Heard``: Zenoh tells each publisher when):
+a fleet listening to its robots' scans costs one put per robot per tick, not one per sonar.
+In lockstep everything is sent. Collisions are rare: they go out with ``session.put``, no
+publisher declared.
 """
 
 from __future__ import annotations

@@ -2,12 +2,13 @@
 
 Read-only queries (map, status, descriptions) are answered when the loop polls. Queries that
 change the world (spawn, delete, move, reset: on the shared keys and on each robot's own
-``P/robots/<id>/spawn|delete|move``; a robot's sensor faults on ``P/robots/<id>/faults``) are queued in arrival order and applied between ticks
-within the node's budget (``ServerNode.apply_changes``), so that a storm of them never stalls
-the clock. Each handler decodes its request within the decoding limits (common/wire.py),
-asks the node for the change and answers: a reply on the queried key, or an error reply
-(``Error``) that is also counted by reason. A handler that raises is counted as
-``internal_error`` and answered with an error reply: a query never takes the server down.
+``P/robots/<id>/spawn|delete|move``; a robot's sensor faults on ``P/robots/<id>/faults``)
+are queued in arrival order and applied between ticks within the node's budget
+(``ServerNode.apply_changes``), so that a storm of them never stalls the clock. Each handler
+decodes its request within the decoding limits (common/wire.py), asks the node for the
+change and answers: a reply on the queried key, or an error reply (``Error``) that is also
+counted by reason. A handler that raises is counted as ``internal_error`` and answered with
+an error reply: a query never takes the server down.
 """
 
 from __future__ import annotations

@@ -1,14 +1,14 @@
 """A storm of world changes does not stall the clock (issue 12, point 3).
 
 2,000 spawn queries are fired at once at a server in which a `wallsim robot` follows the
-wall. While they are being served, the robot must keep getting its sonar readings, the
-clock must keep ticking and status queries must be answered, without waiting behind the
-world changes queued before them; afterwards every spawn has its reply, and the robot
-still follows, with no collision. The same for 2,000 deletes. Nothing here is timed: what
-is asserted are events (readings and answers that came before the last reply). The storm's bodies have no sonars, so that the test exercises the
-server's queue rather than the sensors. ``benchmarks/storm.py`` runs the same storm, with
-default robots too, and prints the figures (reply latencies, real-time factor, reading
-rate).
+wall. While they are being served, the robot must keep getting its sonar readings, the clock
+must keep ticking and status queries must be answered, without waiting behind the world
+changes queued before them; afterwards every spawn has its reply, and the robot still
+follows, with no collision. The same for 2,000 deletes. Nothing here is timed: what is
+asserted are events (readings and answers that came before the last reply). The storm's
+bodies have no sonars, so that the test exercises the server's queue rather than the
+sensors. ``benchmarks/storm.py`` runs the same storm, with default robots too, and prints
+the figures (reply latencies, real-time factor, reading rate).
 """
 
 from __future__ import annotations
